@@ -54,11 +54,23 @@ endif()
 
 # --- Components. Each folder is one library plus a thin CLI; a folder that is not there yet is
 # skipped so that components can land one at a time. ---
-set(HELIMAP_ROVER_COMPONENTS base featuredb features localizer)
-set(HELIMAP_GROUND_COMPONENTS colmap_io sim mapbuilder tiler)
+# HELIMAP_COMPONENTS_FILTER (a ;-list) restricts the build to some components, e.g. to work on one
+# while another does not build; empty means all.
+set(HELIMAP_COMPONENTS_FILTER "" CACHE STRING "Only build these components (;-separated); empty = all")
+set(HELIMAP_ROVER_COMPONENTS base colmap_io featuredb features localizer)
+set(HELIMAP_GROUND_COMPONENTS sim mapbuilder tiler)
 set(HELIMAP_COMPONENTS ${HELIMAP_ROVER_COMPONENTS})
 if(NOT HELIMAP_ROVER_ONLY)
   list(APPEND HELIMAP_COMPONENTS ${HELIMAP_GROUND_COMPONENTS})
+endif()
+if(HELIMAP_COMPONENTS_FILTER)
+  set(_kept "")
+  foreach(component IN LISTS HELIMAP_COMPONENTS)
+    if(component IN_LIST HELIMAP_COMPONENTS_FILTER)
+      list(APPEND _kept ${component})
+    endif()
+  endforeach()
+  set(HELIMAP_COMPONENTS ${_kept})
 endif()
 foreach(component IN LISTS HELIMAP_COMPONENTS)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${component}/CMakeLists.txt)

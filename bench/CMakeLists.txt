@@ -1,7 +1,6 @@
-# Benchmarks: run by hand, each prints a table. One subfolder per component.
-file(GLOB _bench_dirs LIST_DIRECTORIES true ${CMAKE_CURRENT_SOURCE_DIR}/*)
-foreach(dir IN LISTS _bench_dirs)
-  if(IS_DIRECTORY ${dir} AND EXISTS ${dir}/CMakeLists.txt)
-    add_subdirectory(${dir})
+# Benchmarks: run by hand, each prints a table. One subfolder per component (bench/<component>/).
+foreach(component IN LISTS HELIMAP_COMPONENTS)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${component}/CMakeLists.txt)
+    add_subdirectory(${component})
   endif()
 endforeach()
