@@ -1,0 +1,7 @@
+# Tests of the rover localizer. Unit tests use synthetic likelihoods, constructed correspondences
+# and synthetic geometry; integration tests (with helimap_sim) build a small oracle package.
+if(NOT TARGET helimap_localizer)
+  return()
+endif()
+helimap_add_test(localizer particle_filter SRCS particle_filter_test.cc DEPS helimap_localizer
+  TIMEOUT 120)
