@@ -211,8 +211,8 @@ struct Landmark {
   std::array<uint8_t, 3> color = {0, 0, 0};    // RGB, 0..255.
   float mean_reprojection_error_px = 0;        // Mean over the track, pixels.
   std::vector<TrackElement> track;             // Observations.
-  // FeatureConfig::DescriptorBytes() bytes: the descriptor used to match against this landmark
-  // (e.g. the track's medoid); may be empty only when the package has no descriptors at all.
+  // Exactly FeatureConfig::DescriptorBytes() bytes: the descriptor used to match against this
+  // landmark (e.g. the track's medoid or the first observation's descriptor).
   std::vector<uint8_t> descriptor;
 
   bool operator==(const Landmark& o) const;

@@ -19,11 +19,13 @@ namespace featuredb {
 
 // Checks the cross-references and sizes of a package: unique camera/image/landmark ids; every image
 // references an existing camera with the right number of parameters; descriptor byte counts match
-// the feature configuration (images: keypoints*row bytes; landmarks: row bytes, or all empty when
-// the package has no descriptors); tracks reference existing images and keypoint indices; keypoint
-// landmark ids exist or are kNoLandmark; tiles are inside the grid, unique per (col, row) and
-// reference existing landmark indices and image ids; the elevation grid has rows*cols heights;
-// feature configuration and geo frame pass Check(). The message names the offending element.
+// the feature configuration (images: keypoints*row bytes; landmarks: one row each); tracks
+// reference existing images and keypoint indices whose landmark_id is the landmark's; keypoint
+// landmark ids exist or are kNoLandmark; poses, positions and parameters are finite and
+// quaternions unit (|q| within 1e-3 of 1); names of tile blobs fit 23 bytes; tiles are inside the
+// grid, unique per (col, row) and reference existing landmark indices and image ids; the elevation
+// grid has rows*cols heights; feature configuration and geo frame pass Check(). The message names
+// the offending element.
 Status ValidatePackage(const MapPackage& package);
 
 // How WritePackage() writes.
