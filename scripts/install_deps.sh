@@ -18,6 +18,7 @@ packages=(
   libxxhash-dev             # XXH3 section checksums of the map package
   nlohmann-json3-dev        # JSON for reports, ground truth, --json output
   ffmpeg                    # video encode/decode for the simulated flight video
+  libgeotiff-dev libtiff-dev  # GeoTIFF orthomosaics (7 packages; GDAL would pull 70)
   clang libclang-rt-14-dev  # libFuzzer and sanitizer runtimes for the fuzz targets
   clang-format clang-tidy
 )
