@@ -213,6 +213,9 @@ Status PackageReader::Impl::Init() {
                               std::to_string(header.section_table_offset) + " and " +
                               std::to_string(header.num_sections) + " entries do not fit the file");
   }
+  if (header.section_table_offset + table_bytes != size) {
+    return Status::Corruption(path + ": section table: does not end at the end of the file");
+  }
   if (Xxh3_64(data + header.section_table_offset, table_bytes) != header.section_table_checksum) {
     return Status::Corruption(path + ": section table: checksum mismatch");
   }
@@ -716,6 +719,24 @@ Status PackageReader::VerifyAll() const {
     HELIMAP_RETURN_IF_ERROR(m.TileRecordAt(i, &r));
     HELIMAP_RETURN_IF_ERROR(m.CheckTileStructure(i, *r));
     HELIMAP_RETURN_IF_ERROR(m.VerifyTileChecksums(i, *r));
+  }
+  // Padding between sections is not covered by a checksum, so it must be zero.
+  {
+    std::vector<std::pair<uint64_t, uint64_t>> ranges;
+    for (const format::SectionEntry& e : m.entries)
+      ranges.emplace_back(e.offset, e.offset + e.size);
+    std::sort(ranges.begin(), ranges.end());
+    uint64_t at = sizeof(format::FileHeader);
+    ranges.emplace_back(m.header.section_table_offset, m.header.section_table_offset);
+    for (const auto& [begin, end] : ranges) {
+      for (uint64_t i = at; i < begin; ++i) {
+        if (m.data[i] != 0) {
+          return Status::Corruption(m.path + ": padding byte " + std::to_string(i) +
+                                    " between sections is not zero");
+        }
+      }
+      at = std::max(at, end);
+    }
   }
   // Structure and cross-references: decode everything and run the writer's validation, which
   // checks ids, ranges, descriptor sizes and tracks.
