@@ -5,3 +5,6 @@ if(NOT TARGET helimap_localizer)
 endif()
 helimap_add_test(localizer particle_filter SRCS particle_filter_test.cc DEPS helimap_localizer
   TIMEOUT 120)
+helimap_add_test(localizer image_similarity SRCS image_similarity_test.cc DEPS helimap_localizer
+  TIMEOUT 60)
+helimap_add_test(localizer geometry SRCS geometry_test.cc DEPS helimap_localizer TIMEOUT 60)
