@@ -1,0 +1,264 @@
+#include "sim/scenario.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+
+#include "sim/noise.h"
+
+namespace helimap {
+namespace sim {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kDeg = kPi / 180.0;
+
+std::string FrameName(int index) {
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%06d.png", index);
+  return buf;
+}
+
+double WrapAngle(double a) {
+  a = std::fmod(a + kPi, 2.0 * kPi);
+  if (a < 0) a += 2.0 * kPi;
+  return a - kPi;
+}
+
+// A smooth deterministic signal of time in [-1, 1] with a correlation time of a few seconds.
+double Smooth(double time_s, uint64_t seed, int channel) {
+  return ValueNoise(time_s / 4.0, 13.0 * channel + 0.5, seed) * 0.7 +
+         ValueNoise(time_s / 1.3, 7.0 * channel + 100.5, seed) * 0.3;
+}
+
+struct Waypoint {
+  Eigen::Vector2d p;
+  double arc_m;  // Arc length at this waypoint.
+  double yaw;    // Direction of image "up" (CCW from +x) when arriving here.
+};
+
+}  // namespace
+
+Status SurveyOptions::Check() const {
+  if (!(x1_m > x0_m) || !(y1_m > y0_m)) {
+    return Status::InvalidArgument("survey: need x1_m > x0_m and y1_m > y0_m");
+  }
+  if (!(altitude_m > 0.3) || altitude_m > 1000.0) {
+    return Status::InvalidArgument("survey: altitude_m must be in (0.3, 1000]");
+  }
+  if (forward_overlap < 0.0 || forward_overlap > 0.95 || side_overlap < 0.0 ||
+      side_overlap > 0.95) {
+    return Status::InvalidArgument("survey: overlaps must be in [0, 0.95]");
+  }
+  if (!(speed_m_s > 0.0)) return Status::InvalidArgument("survey: speed_m_s must be > 0");
+  if (altitude_jitter_m < 0.0 || altitude_jitter_m > 0.5 * altitude_m) {
+    return Status::InvalidArgument("survey: altitude_jitter_m must be in [0, altitude_m/2]");
+  }
+  if (tilt_jitter_deg < 0.0 || tilt_jitter_deg > 30.0 || yaw_jitter_deg < 0.0 ||
+      yaw_jitter_deg > 90.0) {
+    return Status::InvalidArgument("survey: tilt_jitter_deg in [0,30], yaw_jitter_deg in [0,90]");
+  }
+  if (forward_tilt_deg < -45.0 || forward_tilt_deg > 45.0) {
+    return Status::InvalidArgument("survey: forward_tilt_deg must be in [-45, 45]");
+  }
+  if (video_fps < 0.0 || video_fps > 120.0) {
+    return Status::InvalidArgument("survey: video_fps must be in [0, 120]");
+  }
+  return Status::Ok();
+}
+
+Expected<Survey> PlanSurvey(const SurveyOptions& o, const CameraModel& camera) {
+  HELIMAP_RETURN_IF_ERROR(o.Check());
+  HELIMAP_RETURN_IF_ERROR(camera.Check());
+  // Footprint at the nominal altitude; image x is across track, image y along track.
+  const double across_m = o.altitude_m * camera.width / camera.fx;
+  const double along_m = o.altitude_m * camera.height / camera.fy;
+  const double line_spacing = std::max(1e-3, (1.0 - o.side_overlap) * across_m);
+  const double still_spacing = std::max(1e-3, (1.0 - o.forward_overlap) * along_m);
+  const int lines =
+      std::max(1, static_cast<int>(std::ceil((o.x1_m - o.x0_m) / line_spacing - 1e-9)) + 1);
+  const int per_line =
+      std::max(2, static_cast<int>(std::ceil((o.y1_m - o.y0_m) / still_spacing - 1e-9)) + 1);
+  if (static_cast<long long>(lines) * per_line > 200000) {
+    return Status::InvalidArgument(
+        "survey: more than 200000 stills; raise altitude or lower overlap");
+  }
+  const double dx = lines > 1 ? (o.x1_m - o.x0_m) / (lines - 1) : 0.0;
+  const double dy = (o.y1_m - o.y0_m) / (per_line - 1);
+
+  // The flight polyline: line k runs north for even k and south for odd k.
+  std::vector<Waypoint> wps;
+  double arc = 0.0;
+  for (int k = 0; k < lines; ++k) {
+    const double x = lines > 1 ? o.x0_m + k * dx : 0.5 * (o.x0_m + o.x1_m);
+    const bool north = (k % 2) == 0;
+    const Eigen::Vector2d a(x, north ? o.y0_m : o.y1_m), b(x, north ? o.y1_m : o.y0_m);
+    const double yaw = north ? kPi / 2 : -kPi / 2;
+    if (!wps.empty()) arc += (a - wps.back().p).norm();
+    wps.push_back({a, arc, yaw});
+    arc += (b - a).norm();
+    wps.push_back({b, arc, yaw});
+  }
+  const double total_m = arc;
+
+  const uint64_t seed = Hash3(o.seed, 0xA1, 0);
+  auto pose_at = [&](double s) {
+    s = std::clamp(s, 0.0, total_m);
+    size_t k = 1;
+    while (k + 1 < wps.size() && wps[k].arc_m < s) ++k;
+    const Waypoint& a = wps[k - 1];
+    const Waypoint& b = wps[k];
+    const double len = b.arc_m - a.arc_m;
+    const double f = len > 0 ? (s - a.arc_m) / len : 0.0;
+    const Eigen::Vector2d p = a.p + f * (b.p - a.p);
+    double yaw = a.yaw;
+    if (b.yaw != a.yaw) {
+      // A connector between lines: turn through east (yaw 0) while crossing over.
+      yaw = a.yaw + f * (b.yaw - a.yaw);
+    }
+    const double time = s / o.speed_m_s;
+    yaw += o.yaw_jitter_deg * kDeg * Smooth(time, seed, 0);
+    const Eigen::Vector3d fwd(std::cos(yaw), std::sin(yaw), 0.0);
+    const double tilt = o.forward_tilt_deg * kDeg;
+    const Eigen::Vector3d look =
+        (-std::cos(tilt) * Eigen::Vector3d::UnitZ() + std::sin(tilt) * fwd);
+    Eigen::Matrix3d r = LookRotation(look, fwd);
+    const double roll = o.tilt_jitter_deg * kDeg * Smooth(time, seed, 1);
+    const double pitch = o.tilt_jitter_deg * kDeg * Smooth(time, seed, 2);
+    const Eigen::Vector3d side = Eigen::Vector3d::UnitZ().cross(fwd);
+    r = (Eigen::AngleAxisd(roll, fwd) * Eigen::AngleAxisd(pitch, side)).toRotationMatrix() * r;
+    const double alt = o.altitude_m + o.altitude_jitter_m * Smooth(time, seed, 3);
+    return Pose::FromCentreAndRotation(Eigen::Vector3d(p.x(), p.y(), alt), r);
+  };
+
+  Survey survey;
+  survey.lines = lines;
+  for (int k = 0; k < lines; ++k) {
+    const double line_start = wps[2 * k].arc_m;
+    for (int m = 0; m < per_line; ++m) {
+      TimedPose tp;
+      tp.index = static_cast<int>(survey.stills.size());
+      tp.name = FrameName(tp.index);
+      const double s = line_start + m * dy;
+      tp.time_s = s / o.speed_m_s;
+      tp.cam_from_world = pose_at(s);
+      survey.stills.push_back(tp);
+    }
+  }
+  if (o.video_fps > 0.0) {
+    const double step_m = o.speed_m_s / o.video_fps;
+    const int frames = static_cast<int>(std::floor(total_m / step_m + 1e-9)) + 1;
+    for (int f = 0; f < frames; ++f) {
+      TimedPose tp;
+      tp.index = f;
+      tp.time_s = f / o.video_fps;
+      tp.cam_from_world = pose_at(f * step_m);
+      survey.video.push_back(tp);
+    }
+  }
+  return survey;
+}
+
+Status RoverOptions::Check() const {
+  if (steps < 1 || steps > 1000000) return Status::InvalidArgument("rover: steps in [1, 1e6]");
+  if (!(step_m > 0.0) || step_m > 10.0) return Status::InvalidArgument("rover: step_m in (0, 10]");
+  if (!(speed_m_s > 0.0)) return Status::InvalidArgument("rover: speed_m_s must be > 0");
+  if (!(x1_m > x0_m) || !(y1_m > y0_m)) {
+    return Status::InvalidArgument("rover: need x1_m > x0_m and y1_m > y0_m");
+  }
+  if (!(camera_height_m >= 0.1) || camera_height_m > 5.0) {
+    return Status::InvalidArgument("rover: camera_height_m in [0.1, 5]");
+  }
+  if (pitch_down_deg < 0.0 || pitch_down_deg > 89.0) {
+    return Status::InvalidArgument("rover: pitch_down_deg in [0, 89]");
+  }
+  if (q_x < 0.0 || q_y < 0.0 || q_heading < 0.0) {
+    return Status::InvalidArgument("rover: odometry variances q_* must be >= 0");
+  }
+  if (slip_probability < 0.0 || slip_probability > 1.0) {
+    return Status::InvalidArgument("rover: slip_probability in [0, 1]");
+  }
+  if (slip_min < 0.0 || slip_max > 1.0 || slip_min > slip_max) {
+    return Status::InvalidArgument("rover: need 0 <= slip_min <= slip_max <= 1");
+  }
+  if (turn_sigma_rad < 0.0) return Status::InvalidArgument("rover: turn_sigma_rad must be >= 0");
+  return Status::Ok();
+}
+
+Pose RoverCameraPose(double x, double y, double z, double heading, double camera_height_m,
+                     double pitch_down_deg) {
+  const Eigen::Vector3d fwd(std::cos(heading), std::sin(heading), 0.0);
+  const double p = pitch_down_deg * kDeg;
+  const Eigen::Vector3d look = std::cos(p) * fwd - std::sin(p) * Eigen::Vector3d::UnitZ();
+  return Pose::FromCentreAndRotation(Eigen::Vector3d(x, y, z + camera_height_m),
+                                     LookRotation(look, Eigen::Vector3d::UnitZ()));
+}
+
+Expected<std::vector<RoverStep>> PlanTraverse(const RoverOptions& o, const Terrain& terrain) {
+  HELIMAP_RETURN_IF_ERROR(o.Check());
+  Rng rng(o.seed, 0xB2);
+  Rng noise(o.seed, 0xB3);
+  // Body height: mean ground height under the body and its four wheels (0.3 m out), so that the
+  // rover rides over small rocks instead of jumping onto them.
+  auto ground_z = [&](double x, double y, double heading) {
+    const double c = std::cos(heading), s = std::sin(heading);
+    double sum = terrain.HeightAt(x, y);
+    for (const auto& w : {std::make_pair(0.3, 0.25), std::make_pair(0.3, -0.25),
+                          std::make_pair(-0.3, 0.25), std::make_pair(-0.3, -0.25)}) {
+      sum += terrain.HeightAt(x + c * w.first - s * w.second, y + s * w.first + c * w.second);
+    }
+    return sum / 5.0;
+  };
+  const double cxm = 0.5 * (o.x0_m + o.x1_m), cym = 0.5 * (o.y0_m + o.y1_m);
+  double x = o.start_x_m >= 0 ? o.start_x_m : cxm;
+  double y = o.start_y_m >= 0 ? o.start_y_m : cym;
+  double heading = o.start_heading_rad < 1e9 ? o.start_heading_rad : rng.Uniform(-kPi, kPi);
+  double turn_rate = 0.0;  // rad per step
+  const double margin = std::min({0.8, 0.25 * (o.x1_m - o.x0_m), 0.25 * (o.y1_m - o.y0_m)});
+  std::vector<RoverStep> steps;
+  steps.reserve(o.steps);
+  double time = 0.0;
+  for (int k = 0; k < o.steps; ++k) {
+    RoverStep st;
+    st.step = k;
+    if (k > 0) {
+      // Steer: random-walk turn rate, pulled back towards the centre near the edges.
+      turn_rate = 0.85 * turn_rate + o.turn_sigma_rad * rng.Normal();
+      const double lookahead = 3.0 * o.step_m;
+      const double nxp = x + lookahead * std::cos(heading), nyp = y + lookahead * std::sin(heading);
+      if (nxp < o.x0_m + margin || nxp > o.x1_m - margin || nyp < o.y0_m + margin ||
+          nyp > o.y1_m - margin) {
+        const double to_centre = std::atan2(cym - y, cxm - x);
+        turn_rate = std::clamp(WrapAngle(to_centre - heading), -0.35, 0.35);
+      }
+      turn_rate = std::clamp(turn_rate, -0.35, 0.35);
+      const double dh = turn_rate;
+      const double cmd_dx = o.step_m * std::cos(0.5 * dh), cmd_dy = o.step_m * std::sin(0.5 * dh);
+      st.slip = rng.Uniform() < o.slip_probability ? rng.Uniform(o.slip_min, o.slip_max) : 0.0;
+      st.true_dx_m = (1.0 - st.slip) * cmd_dx;
+      st.true_dy_m = (1.0 - st.slip) * cmd_dy;
+      st.true_dheading_rad = dh;
+      st.commanded_m = o.step_m;
+      st.odo_dx_m = cmd_dx + std::sqrt(o.q_x * o.step_m) * noise.Normal();
+      st.odo_dy_m = cmd_dy + std::sqrt(o.q_y * o.step_m) * noise.Normal();
+      st.odo_dheading_rad = dh + std::sqrt(o.q_heading * o.step_m) * noise.Normal();
+      const double c = std::cos(heading), s = std::sin(heading);
+      x += c * st.true_dx_m - s * st.true_dy_m;
+      y += s * st.true_dx_m + c * st.true_dy_m;
+      heading = WrapAngle(heading + dh);
+      time += o.step_m / o.speed_m_s;
+    }
+    st.time_s = time;
+    st.x_m = x;
+    st.y_m = y;
+    st.z_m = ground_z(x, y, heading);
+    st.heading_rad = heading;
+    st.cam_from_world = RoverCameraPose(x, y, st.z_m, heading, o.camera_height_m, o.pitch_down_deg);
+    st.name = FrameName(k);
+    steps.push_back(st);
+  }
+  return steps;
+}
+
+}  // namespace sim
+}  // namespace helimap

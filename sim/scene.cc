@@ -1,0 +1,497 @@
+#include "sim/scene.h"
+
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
+#include <sstream>
+
+#include "base/file_util.h"
+#include "base/logging.h"
+#include "sim/noise.h"
+
+namespace helimap {
+namespace sim {
+namespace {
+
+double NowS() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+// Formats with a fixed number of significant digits so that files are byte-stable.
+std::string Num(double v, int digits = 10) {
+  char buf[64];
+  std::snprintf(buf, sizeof(buf), "%.*g", digits, v);
+  return buf;
+}
+
+std::string Fixed(double v, int decimals) {
+  char buf[64];
+  std::snprintf(buf, sizeof(buf), "%.*f", decimals, v);
+  return buf;
+}
+
+class Writer {
+ public:
+  explicit Writer(std::string dir) : dir_(std::move(dir)) {}
+  Status Text(const std::string& rel, const std::string& text) {
+    bytes_ += text.size();
+    return WriteFileAtomically(dir_ + "/" + rel, text);
+  }
+  Status Image(const std::string& rel, const cv::Mat& image) {
+    std::vector<uchar> buf;
+    const std::string ext = rel.substr(rel.rfind('.'));
+    try {
+      if (!cv::imencode(ext, image, buf)) {
+        return Status::IoError(dir_ + "/" + rel + ": image encoding failed");
+      }
+    } catch (const cv::Exception& e) {
+      return Status::IoError(dir_ + "/" + rel + ": image encoding failed: " + e.what());
+    }
+    bytes_ += buf.size();
+    return WriteFileAtomically(dir_ + "/" + rel, buf.data(), buf.size());
+  }
+  const std::string& dir() const { return dir_; }
+  uint64_t bytes() const { return bytes_; }
+  void AddBytes(uint64_t b) { bytes_ += b; }
+
+ private:
+  std::string dir_;
+  uint64_t bytes_ = 0;
+};
+
+std::string PoseRow(const std::string& key, double time_s, const Pose& p) {
+  std::ostringstream os;
+  os << key << "," << Fixed(time_s, 4) << "," << Num(p.q.w()) << "," << Num(p.q.x()) << ","
+     << Num(p.q.y()) << "," << Num(p.q.z()) << "," << Num(p.t.x()) << "," << Num(p.t.y()) << ","
+     << Num(p.t.z()) << "\n";
+  return os.str();
+}
+
+std::string GeoRow(const std::string& key, double time_s, const SceneOptions& o,
+                   const Eigen::Vector3d& centre, Rng* rng) {
+  const Eigen::Vector3d noisy = centre + Eigen::Vector3d(o.gps_sigma_horizontal_m * rng->Normal(),
+                                                         o.gps_sigma_horizontal_m * rng->Normal(),
+                                                         o.gps_sigma_vertical_m * rng->Normal());
+  double lat = 0, lon = 0, alt = 0;
+  WorldToGeodetic(o.geo_origin, noisy, &lat, &lon, &alt);
+  return key + "," + Fixed(time_s, 4) + "," + Fixed(lat, 10) + "," + Fixed(lon, 10) + "," +
+         Fixed(alt, 3) + "\n";
+}
+
+nlohmann::json Georef(double a, double b, double c, double d, double e, double f) {
+  return nlohmann::json::array({a, b, c, d, e, f});
+}
+
+}  // namespace
+
+Status SceneOptions::Check() const {
+  HELIMAP_RETURN_IF_ERROR(terrain.Check());
+  HELIMAP_RETURN_IF_ERROR(aerial_camera.Check().WithContext("aerial_camera"));
+  HELIMAP_RETURN_IF_ERROR(rover_camera.Check().WithContext("rover_camera"));
+  HELIMAP_RETURN_IF_ERROR(survey.Check());
+  HELIMAP_RETURN_IF_ERROR(rover.Check());
+  HELIMAP_RETURN_IF_ERROR(aerial_sun.Check().WithContext("aerial_sun"));
+  HELIMAP_RETURN_IF_ERROR(rover_sun.Check().WithContext("rover_sun"));
+  HELIMAP_RETURN_IF_ERROR(orbital_sun.Check().WithContext("orbital_sun"));
+  HELIMAP_RETURN_IF_ERROR(render.Check());
+  if (!(video_scale > 0.05) || video_scale > 1.0) {
+    return Status::InvalidArgument("scene: video_scale must be in (0.05, 1]");
+  }
+  if (!(ortho_gsd_m > 0.0) || !(orbital_gsd_m >= ortho_gsd_m)) {
+    return Status::InvalidArgument("scene: need 0 < ortho_gsd_m <= orbital_gsd_m");
+  }
+  const double w = terrain.width_m, h = terrain.height_m;
+  if ((w / ortho_gsd_m) * (h / ortho_gsd_m) > 1.2e8) {
+    return Status::InvalidArgument("scene: orthophoto over 1.2e8 pixels; raise ortho_gsd_m");
+  }
+  if (orbital_blur_px < 0.0) return Status::InvalidArgument("scene: orbital_blur_px must be >= 0");
+  if (gps_sigma_horizontal_m < 0.0 || gps_sigma_vertical_m < 0.0) {
+    return Status::InvalidArgument("scene: GPS sigmas must be >= 0");
+  }
+  if (rover.x0_m < 0.0 || rover.y0_m < 0.0 || rover.x1_m > w || rover.y1_m > h) {
+    return Status::InvalidArgument("scene: rover rectangle must lie inside the terrain");
+  }
+  if (geo_tag && (std::abs(geo_origin.lat_deg) > 89.0 || std::abs(geo_origin.lon_deg) > 180.0)) {
+    return Status::InvalidArgument("scene: geo origin latitude must be in [-89, 89]");
+  }
+  return Status::Ok();
+}
+
+Expected<SceneOptions> SceneOptions::FromPreset(const std::string& preset, TerrainType type,
+                                                uint64_t seed) {
+  SceneOptions o;
+  o.preset = preset;
+  o.seed = seed;
+  o.terrain.type = type;
+  o.terrain.seed = Hash3(seed, 1, 0);
+  o.survey.seed = Hash3(seed, 2, 0);
+  o.rover.seed = Hash3(seed, 3, 0);
+  o.aerial_sun = {135.0, 40.0};
+  o.rover_sun = {135.0, 40.0};
+  o.orbital_sun = {110.0, 30.0};
+  if (preset == "small") {
+    o.terrain.width_m = o.terrain.height_m = 8.0;
+    o.terrain.cell_m = 0.01;
+    o.aerial_camera = {512, 384, 400.0, 400.0, 256.0, 192.0, 0, 0, 0, 0};
+    o.rover_camera = {512, 384, 400.0, 400.0, 256.0, 192.0, 0, 0, 0, 0};
+    o.survey.x0_m = o.survey.y0_m = 2.0;
+    o.survey.x1_m = o.survey.y1_m = 6.0;
+    o.survey.altitude_m = 3.5;
+    o.survey.forward_overlap = 0.8;
+    o.survey.side_overlap = 0.7;
+    o.survey.video_fps = 1.0;
+    o.rover.steps = 30;
+    o.rover.step_m = 0.15;
+    o.rover.x0_m = o.rover.y0_m = 2.5;
+    o.rover.x1_m = o.rover.y1_m = 5.5;
+    o.ortho_gsd_m = 0.01;
+    o.orbital_gsd_m = 0.08;
+  } else if (preset == "yard") {
+    o.terrain.width_m = o.terrain.height_m = 22.0;
+    o.terrain.cell_m = 0.01;
+    o.aerial_camera = {640, 480, 500.0, 500.0, 320.0, 240.0, 0, 0, 0, 0};
+    o.rover_camera = {640, 480, 500.0, 500.0, 320.0, 240.0, 0, 0, 0, 0};
+    o.survey.x0_m = o.survey.y0_m = 2.0;
+    o.survey.x1_m = o.survey.y1_m = 20.0;
+    o.survey.altitude_m = 5.0;
+    o.survey.altitude_jitter_m = 0.25;
+    o.survey.video_fps = 1.0;
+    o.rover.steps = 200;
+    o.rover.step_m = 0.2;
+    o.rover.x0_m = o.rover.y0_m = 3.0;
+    o.rover.x1_m = o.rover.y1_m = 19.0;
+    o.ortho_gsd_m = 0.01;
+    o.orbital_gsd_m = 0.1;
+  } else if (preset == "large") {
+    o.terrain.width_m = o.terrain.height_m = 200.0;
+    o.terrain.cell_m = 0.05;
+    o.terrain.relief_m = 2.0;
+    o.terrain.max_rock_radius_m = 1.0;
+    o.terrain.rock_density_scale = 0.1;
+    o.aerial_camera = {640, 480, 500.0, 500.0, 320.0, 240.0, 0, 0, 0, 0};
+    o.rover_camera = {640, 480, 500.0, 500.0, 320.0, 240.0, 0, 0, 0, 0};
+    o.survey.x0_m = o.survey.y0_m = 70.0;
+    o.survey.x1_m = o.survey.y1_m = 130.0;
+    o.survey.altitude_m = 10.0;
+    o.survey.altitude_jitter_m = 0.5;
+    o.survey.speed_m_s = 2.0;
+    o.survey.video_fps = 0.5;
+    o.rover.steps = 300;
+    o.rover.step_m = 0.25;
+    o.rover.x0_m = o.rover.y0_m = 75.0;
+    o.rover.x1_m = o.rover.y1_m = 125.0;
+    o.ortho_gsd_m = 0.05;
+    o.orbital_gsd_m = 0.25;
+  } else {
+    return Status::InvalidArgument("preset must be small|yard|large, got '" + preset + "'");
+  }
+  HELIMAP_RETURN_IF_ERROR(o.Check());
+  return o;
+}
+
+Expected<Scene> BuildScene(const SceneOptions& options) {
+  HELIMAP_RETURN_IF_ERROR(options.Check());
+  Scene scene;
+  scene.options = options;
+  HELIMAP_ASSIGN_OR_RETURN(Terrain terrain, Terrain::Generate(options.terrain));
+  scene.terrain = std::make_unique<Terrain>(std::move(terrain));
+  scene.aerial_shadow =
+      std::make_unique<ShadowMap>(ShadowMap::Compute(*scene.terrain, options.aerial_sun));
+  const bool same_sun = options.rover_sun.azimuth_deg == options.aerial_sun.azimuth_deg &&
+                        options.rover_sun.elevation_deg == options.aerial_sun.elevation_deg;
+  scene.rover_shadow = std::make_unique<ShadowMap>(
+      same_sun ? *scene.aerial_shadow : ShadowMap::Compute(*scene.terrain, options.rover_sun));
+  HELIMAP_ASSIGN_OR_RETURN(scene.survey, PlanSurvey(options.survey, options.aerial_camera));
+  HELIMAP_ASSIGN_OR_RETURN(scene.traverse, PlanTraverse(options.rover, *scene.terrain));
+  return scene;
+}
+
+Expected<SceneSummary> WriteScene(const SceneOptions& options, const std::string& dir) {
+  const double t_start = NowS();
+  HELIMAP_ASSIGN_OR_RETURN(Scene scene, BuildScene(options));
+  const Terrain& terrain = *scene.terrain;
+  for (const char* sub : {"", "/aerial/images", "/rover/images", "/orbital", "/truth"}) {
+    HELIMAP_RETURN_IF_ERROR(CreateDirectories(dir + sub));
+  }
+  Writer out(dir);
+  SceneSummary summary;
+  summary.dir = dir;
+  summary.rocks = static_cast<int>(terrain.rocks().size());
+  summary.craters = static_cast<int>(terrain.craters().size());
+  const SceneOptions& o = options;
+  const double w = terrain.width_m(), h = terrain.height_m();
+
+  // --- Aerial survey: stills, poses, GPS, video. ---
+  HELIMAP_RETURN_IF_ERROR(out.Text("aerial/cameras.json", o.aerial_camera.ToJson()));
+  {
+    std::string poses = "name,time_s,qw,qx,qy,qz,tx,ty,tz\n";
+    std::string gps = "name,time_s,lat_deg,lon_deg,alt_m\n";
+    Rng gps_rng(o.seed, 0x6E5);
+    for (const TimedPose& tp : scene.survey.stills) {
+      poses += PoseRow(tp.name, tp.time_s, tp.cam_from_world);
+      if (o.geo_tag) gps += GeoRow(tp.name, tp.time_s, o, tp.cam_from_world.Centre(), &gps_rng);
+    }
+    HELIMAP_RETURN_IF_ERROR(out.Text("aerial/poses.csv", poses));
+    if (o.geo_tag) HELIMAP_RETURN_IF_ERROR(out.Text("aerial/gps.csv", gps));
+  }
+  if (o.write_aerial) {
+    Progress progress("rendering aerial stills",
+                      static_cast<long long>(scene.survey.stills.size()));
+    const double t0 = NowS();
+    for (const TimedPose& tp : scene.survey.stills) {
+      const RenderResult r =
+          RenderPerspective(terrain, *scene.aerial_shadow, o.aerial_camera, tp.cam_from_world,
+                            o.render, Hash3(o.seed, 0xAE, tp.index));
+      HELIMAP_RETURN_IF_ERROR(out.Image("aerial/images/" + tp.name, r.image));
+      progress.Increment();
+    }
+    summary.aerial_images = static_cast<int>(scene.survey.stills.size());
+    if (summary.aerial_images > 0)
+      summary.seconds_per_aerial_image = (NowS() - t0) / summary.aerial_images;
+  }
+  if (!scene.survey.video.empty()) {
+    const CameraModel vcam = o.aerial_camera.Scaled(o.video_scale);
+    std::string vposes = "frame,time_s,qw,qx,qy,qz,tx,ty,tz\n";
+    std::string telemetry = "frame,time_s,lat_deg,lon_deg,alt_m\n";
+    Rng tel_rng(o.seed, 0x7E1);
+    for (const TimedPose& tp : scene.survey.video) {
+      vposes += PoseRow(std::to_string(tp.index), tp.time_s, tp.cam_from_world);
+      if (o.geo_tag) {
+        telemetry +=
+            GeoRow(std::to_string(tp.index), tp.time_s, o, tp.cam_from_world.Centre(), &tel_rng);
+      }
+    }
+    HELIMAP_RETURN_IF_ERROR(out.Text("aerial/video_poses.csv", vposes));
+    if (o.geo_tag) HELIMAP_RETURN_IF_ERROR(out.Text("aerial/video_telemetry.csv", telemetry));
+    HELIMAP_RETURN_IF_ERROR(out.Text("aerial/video_cameras.json", vcam.ToJson()));
+    // Encode to a temporary name and rename, so that a crash never leaves half a video.
+    const double fps = o.survey.video_fps;
+    std::string final_path = dir + "/aerial/video.mp4";
+    std::string tmp_path = dir + "/aerial/.video.tmp-" + std::to_string(getpid()) + ".mp4";
+    cv::VideoWriter writer;
+    writer.open(tmp_path, cv::VideoWriter::fourcc('m', 'p', '4', 'v'), fps,
+                cv::Size(vcam.width, vcam.height));
+    if (!writer.isOpened()) {
+      final_path = dir + "/aerial/video.avi";
+      tmp_path = dir + "/aerial/.video.tmp-" + std::to_string(getpid()) + ".avi";
+      writer.open(tmp_path, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), fps,
+                  cv::Size(vcam.width, vcam.height));
+    }
+    if (!writer.isOpened()) {
+      HLOG(WARNING) << dir
+                    << "/aerial: cannot open a video writer (mp4v or MJPG); no video written";
+    } else {
+      Progress progress("rendering video frames",
+                        static_cast<long long>(scene.survey.video.size()));
+      for (const TimedPose& tp : scene.survey.video) {
+        const RenderResult r =
+            RenderPerspective(terrain, *scene.aerial_shadow, vcam, tp.cam_from_world, o.render,
+                              Hash3(o.seed, 0x71D, tp.index));
+        writer.write(r.image);
+        progress.Increment();
+      }
+      writer.release();
+      if (std::rename(tmp_path.c_str(), final_path.c_str()) != 0) {
+        std::remove(tmp_path.c_str());
+        return Status::IoError(final_path + ": cannot rename the encoded video into place");
+      }
+      if (FILE* f = std::fopen(final_path.c_str(), "rb")) {
+        std::fseek(f, 0, SEEK_END);
+        out.AddBytes(static_cast<uint64_t>(std::max(0L, std::ftell(f))));
+        std::fclose(f);
+      }
+      summary.video_frames = static_cast<int>(scene.survey.video.size());
+      summary.video_path = final_path;
+    }
+  }
+
+  // --- Rover traverse. ---
+  HELIMAP_RETURN_IF_ERROR(out.Text("rover/cameras.json", o.rover_camera.ToJson()));
+  {
+    nlohmann::json mount;
+    mount["height_m"] = o.rover.camera_height_m;
+    mount["pitch_down_deg"] = o.rover.pitch_down_deg;
+    HELIMAP_RETURN_IF_ERROR(out.Text("rover/mount.json", mount.dump(2) + "\n"));
+    std::string poses = "name,time_s,qw,qx,qy,qz,tx,ty,tz\n";
+    std::string path = "step,time_s,x_m,y_m,z_m,heading_rad,slip\n";
+    std::string odo = "step,time_s,dx_m,dy_m,dheading_rad\n";
+    for (const RoverStep& s : scene.traverse) {
+      poses += PoseRow(s.name, s.time_s, s.cam_from_world);
+      path += std::to_string(s.step) + "," + Fixed(s.time_s, 4) + "," + Num(s.x_m) + "," +
+              Num(s.y_m) + "," + Num(s.z_m) + "," + Num(s.heading_rad) + "," + Num(s.slip, 6) +
+              "\n";
+      odo += std::to_string(s.step) + "," + Fixed(s.time_s, 4) + "," + Num(s.odo_dx_m) + "," +
+             Num(s.odo_dy_m) + "," + Num(s.odo_dheading_rad) + "\n";
+    }
+    HELIMAP_RETURN_IF_ERROR(out.Text("rover/poses.csv", poses));
+    HELIMAP_RETURN_IF_ERROR(out.Text("rover/path.csv", path));
+    HELIMAP_RETURN_IF_ERROR(out.Text("rover/odometry.csv", odo));
+  }
+  if (o.write_rover_images) {
+    Progress progress("rendering rover frames", static_cast<long long>(scene.traverse.size()));
+    const double t0 = NowS();
+    for (const RoverStep& s : scene.traverse) {
+      const RenderResult r =
+          RenderPerspective(terrain, *scene.rover_shadow, o.rover_camera, s.cam_from_world,
+                            o.render, Hash3(o.seed, 0x20E, s.step));
+      HELIMAP_RETURN_IF_ERROR(out.Image("rover/images/" + s.name, r.image));
+      progress.Increment();
+    }
+    summary.rover_frames = static_cast<int>(scene.traverse.size());
+    if (summary.rover_frames > 0)
+      summary.seconds_per_rover_image = (NowS() - t0) / summary.rover_frames;
+  }
+
+  // --- Ground truth: points, orthophoto, DEM; orbital image. ---
+  {
+    std::string pts = "id,kind,x_m,y_m,z_m\n";
+    int id = 0;
+    for (const Rock& r : terrain.rocks()) {
+      pts += std::to_string(id++) + ",rock_top," + Num(r.x_m) + "," + Num(r.y_m) + "," +
+             Num(r.top_z_m) + "\n";
+    }
+    for (const Crater& c : terrain.craters()) {
+      pts += std::to_string(id++) + ",crater_centre," + Num(c.x_m) + "," + Num(c.y_m) + "," +
+             Num(c.floor_z_m) + "\n";
+    }
+    for (const Marker& m : terrain.markers()) {
+      pts += std::to_string(id++) + ",marker," + Num(m.x_m) + "," + Num(m.y_m) + "," +
+             Num(terrain.HeightAt(m.x_m, m.y_m)) + "\n";
+    }
+    HELIMAP_RETURN_IF_ERROR(out.Text("truth/points.csv", pts));
+  }
+  if (o.write_truth_images) {
+    const int cols = static_cast<int>(std::lround(w / o.ortho_gsd_m));
+    const int rows = static_cast<int>(std::lround(h / o.ortho_gsd_m));
+    RenderOptions ro = o.render;
+    const cv::Mat ortho = RenderOrthophoto(terrain, *scene.aerial_shadow, 0.0, h, o.ortho_gsd_m,
+                                           cols, rows, ro, Hash3(o.seed, 0x0E7, 0));
+    HELIMAP_RETURN_IF_ERROR(out.Image("truth/orthophoto.png", ortho));
+    nlohmann::json oj;
+    oj["gsd_m"] = o.ortho_gsd_m;
+    oj["width"] = cols;
+    oj["height"] = rows;
+    oj["world_from_pixel"] = Georef(o.ortho_gsd_m, 0, 0, 0, -o.ortho_gsd_m, h);
+    HELIMAP_RETURN_IF_ERROR(out.Text("truth/orthophoto.json", oj.dump(2) + "\n"));
+
+    cv::Mat dem(terrain.ny(), terrain.nx(), CV_32F);
+    for (int r = 0; r < terrain.ny(); ++r) {
+      float* row = dem.ptr<float>(r);
+      for (int i = 0; i < terrain.nx(); ++i) row[i] = terrain.VertexHeight(i, terrain.ny() - 1 - r);
+    }
+    HELIMAP_RETURN_IF_ERROR(out.Image("truth/dem.tiff", dem));
+    nlohmann::json dj;
+    const double cell = terrain.cell_m();
+    dj["cell_m"] = cell;
+    dj["width"] = terrain.nx();
+    dj["height"] = terrain.ny();
+    dj["units"] = "metres above world z = 0";
+    dj["world_from_pixel"] = Georef(cell, 0, -0.5 * cell, 0, -cell, (terrain.ny() - 0.5) * cell);
+    HELIMAP_RETURN_IF_ERROR(out.Text("truth/dem.json", dj.dump(2) + "\n"));
+
+    // Orbital: a fine nadir render under the orbital sun, area-averaged to the coarse GSD, blurred
+    // by the PSF, with its own noise.
+    const ShadowMap orbital_shadow = ShadowMap::Compute(terrain, o.orbital_sun);
+    const double fine_gsd = std::max(o.ortho_gsd_m, o.orbital_gsd_m / 4.0);
+    const int ocols = std::max(1, static_cast<int>(std::lround(w / o.orbital_gsd_m)));
+    const int orows = std::max(1, static_cast<int>(std::lround(h / o.orbital_gsd_m)));
+    const int fcols = static_cast<int>(std::lround(ocols * o.orbital_gsd_m / fine_gsd));
+    const int frows = static_cast<int>(std::lround(orows * o.orbital_gsd_m / fine_gsd));
+    RenderOptions fine = o.render;
+    fine.noise_sigma_dn = 0.0;
+    cv::Mat fine_img = RenderOrthophoto(terrain, orbital_shadow, 0.0, h,
+                                        o.orbital_gsd_m * ocols / fcols, fcols, frows, fine, 0);
+    cv::Mat orbital;
+    cv::resize(fine_img, orbital, cv::Size(ocols, orows), 0, 0, cv::INTER_AREA);
+    if (o.orbital_blur_px > 0.0)
+      cv::GaussianBlur(orbital, orbital, cv::Size(0, 0), o.orbital_blur_px);
+    for (int r = 0; r < orbital.rows; ++r) {
+      cv::Vec3b* row = orbital.ptr<cv::Vec3b>(r);
+      for (int c = 0; c < orbital.cols; ++c) {
+        for (int k = 0; k < 3; ++k) {
+          Rng px(Hash3(o.seed, 0x0B1, static_cast<uint64_t>(r) * 100000 + c), k);
+          const double v = row[c][k] + 2.0 * px.Normal();
+          row[c][k] = static_cast<uint8_t>(std::clamp(std::lround(v), 0L, 255L));
+        }
+      }
+    }
+    HELIMAP_RETURN_IF_ERROR(out.Image("orbital/orbital.png", orbital));
+    nlohmann::json bj;
+    bj["gsd_m"] = o.orbital_gsd_m;
+    bj["width"] = ocols;
+    bj["height"] = orows;
+    bj["sun"] = {{"azimuth_deg", o.orbital_sun.azimuth_deg},
+                 {"elevation_deg", o.orbital_sun.elevation_deg}};
+    bj["world_from_pixel"] = Georef(o.orbital_gsd_m, 0, 0, 0, -o.orbital_gsd_m, h);
+    HELIMAP_RETURN_IF_ERROR(out.Text("orbital/orbital.json", bj.dump(2) + "\n"));
+  }
+
+  // --- scene.json last: its presence marks a complete scene. ---
+  nlohmann::json j;
+  j["format"] = "helimap-sim-scene";
+  j["version"] = 1;
+  j["seed"] = o.seed;
+  j["terrain"] = TerrainTypeName(o.terrain.type);
+  j["preset"] = o.preset;
+  j["extent_m"] = {w, h};
+  j["cell_m"] = terrain.cell_m();
+  auto sun_json = [](const SunAngles& s) {
+    return nlohmann::json{{"azimuth_deg", s.azimuth_deg}, {"elevation_deg", s.elevation_deg}};
+  };
+  j["sun"] = {{"aerial", sun_json(o.aerial_sun)},
+              {"rover", sun_json(o.rover_sun)},
+              {"orbital", sun_json(o.orbital_sun)}};
+  if (o.geo_tag) {
+    j["geo_origin"] = {{"ellipsoid",
+                        {{"name", o.geo_origin.ellipsoid.name},
+                         {"a", o.geo_origin.ellipsoid.a_m},
+                         {"f", o.geo_origin.ellipsoid.f}}},
+                       {"lat", o.geo_origin.lat_deg},
+                       {"lon", o.geo_origin.lon_deg},
+                       {"alt", o.geo_origin.alt_m}};
+    j["gps_sigma_m"] = {{"horizontal", o.gps_sigma_horizontal_m},
+                        {"vertical", o.gps_sigma_vertical_m}};
+  } else {
+    j["geo_origin"] = nullptr;
+  }
+  j["gsd_m"] = {{"aerial_nominal", o.survey.altitude_m / o.aerial_camera.fx},
+                {"orthophoto", o.ortho_gsd_m},
+                {"orbital", o.orbital_gsd_m}};
+  j["survey"] = {{"altitude_m", o.survey.altitude_m},
+                 {"forward_overlap", o.survey.forward_overlap},
+                 {"side_overlap", o.survey.side_overlap},
+                 {"lines", scene.survey.lines},
+                 {"speed_m_s", o.survey.speed_m_s},
+                 {"video_fps", o.survey.video_fps},
+                 {"video_scale", o.video_scale},
+                 {"area_m", {o.survey.x0_m, o.survey.y0_m, o.survey.x1_m, o.survey.y1_m}}};
+  j["rover"] = {{"step_m", o.rover.step_m},
+                {"camera_height_m", o.rover.camera_height_m},
+                {"pitch_down_deg", o.rover.pitch_down_deg},
+                {"odometry_q",
+                 {{"x_m2_per_m", o.rover.q_x},
+                  {"y_m2_per_m", o.rover.q_y},
+                  {"heading_rad2_per_m", o.rover.q_heading}}},
+                {"slip_probability", o.rover.slip_probability}};
+  j["counts"] = {{"aerial_images", static_cast<int>(scene.survey.stills.size())},
+                 {"video_frames", summary.video_frames},
+                 {"rover_frames", static_cast<int>(scene.traverse.size())},
+                 {"rocks", summary.rocks},
+                 {"craters", summary.craters}};
+  j["video"] = summary.video_path.empty()
+                   ? nlohmann::json(nullptr)
+                   : nlohmann::json(summary.video_path.substr(summary.video_path.rfind("aerial/")));
+  HELIMAP_RETURN_IF_ERROR(out.Text("scene.json", j.dump(2) + "\n"));
+  summary.bytes_written = out.bytes();
+  summary.seconds_total = NowS() - t_start;
+  return summary;
+}
+
+}  // namespace sim
+}  // namespace helimap

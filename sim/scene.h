@@ -1,0 +1,93 @@
+// A complete simulated scene: terrain, lighting, helicopter survey, rover traverse, orbital image
+// and ground truth, built in memory (BuildScene) and/or written as a self-contained folder
+// (WriteScene; layout in docs/simulator.md). `simulate scene` is a thin CLI over WriteScene, and
+// tests of other components call these functions to make tiny scenes in-process:
+//
+//   auto options = sim::SceneOptions::FromPreset("small", sim::TerrainType::kRich, /*seed=*/7);
+//   options->survey.video_fps = 0;               // e.g. skip the video
+//   auto summary = sim::WriteScene(*options, dir);
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "base/status.h"
+#include "sim/camera.h"
+#include "sim/geodesy.h"
+#include "sim/render.h"
+#include "sim/scenario.h"
+#include "sim/terrain.h"
+
+namespace helimap {
+namespace sim {
+
+struct SceneOptions {
+  std::string preset = "small";  // Name recorded in scene.json.
+  uint64_t seed = 1;             // Master seed; every part derives its own from it.
+  Terrain::Options terrain;      // Terrain type, extent, resolution.
+  CameraModel aerial_camera;     // Helicopter still camera.
+  double video_scale = 0.5;      // Video frames are the still camera scaled by this factor.
+  CameraModel rover_camera;      // Rover mast camera.
+  SurveyOptions survey;          // Lawnmower flight (video_fps = 0 disables the video).
+  RoverOptions rover;            // Traverse and odometry noise.
+  SunAngles aerial_sun;          // Sun during the flight (and for the truth orthophoto).
+  SunAngles rover_sun;           // Sun during the traverse.
+  SunAngles orbital_sun;         // Sun of the orbital image.
+  RenderOptions render;          // Shading, supersampling, sensor noise.
+  double ortho_gsd_m = 0.01;     // Truth orthophoto ground sample distance, metres/pixel.
+  double orbital_gsd_m = 0.1;    // Orbital image ground sample distance, metres/pixel.
+  double orbital_blur_px = 0.6;  // Gaussian PSF sigma of the orbital image, orbital pixels.
+  bool geo_tag = true;           // Write gps.csv / video_telemetry.csv (noisy geodetic tags).
+  GeoOrigin geo_origin;          // Geodetic position of world (0, 0, 0).
+  double gps_sigma_horizontal_m = 0.5;  // GPS noise per axis, east/north, metres.
+  double gps_sigma_vertical_m = 1.0;    // GPS noise, up, metres.
+  bool write_aerial = true;             // Render and write the survey stills.
+  bool write_rover_images = true;       // Render and write the rover frames.
+  bool write_truth_images = true;       // Orthophoto, DEM, orbital image.
+
+  // Rejects inconsistent options with a message naming the field.
+  Status Check() const;
+
+  // The presets: "small" (8 m patch, ~28 stills of 512x384, 30 rover frames, a short video; for
+  // CI), "yard" (22 m x 22 m JPL Mars Yard at 1 cm, ~230 stills of 640x480, 200 rover frames),
+  // "large" (200 m x 200 m at 5 cm, orbital 0.25 m/pixel, survey of a 60 m square at 10 m).
+  static Expected<SceneOptions> FromPreset(const std::string& preset, TerrainType type,
+                                           uint64_t seed);
+};
+
+// Everything BuildScene computes, in memory.
+struct Scene {
+  SceneOptions options;
+  std::unique_ptr<Terrain> terrain;
+  std::unique_ptr<ShadowMap> aerial_shadow, rover_shadow;
+  Survey survey;
+  std::vector<RoverStep> traverse;
+};
+
+// Generates terrain, shadow maps and trajectories (no image is rendered).
+Expected<Scene> BuildScene(const SceneOptions& options);
+
+// Figures of a written scene.
+struct SceneSummary {
+  std::string dir;
+  int aerial_images = 0;
+  int video_frames = 0;
+  std::string video_path;  // Empty when no video was written.
+  int rover_frames = 0;
+  int rocks = 0;
+  int craters = 0;
+  double seconds_total = 0;
+  double seconds_per_aerial_image = 0;
+  double seconds_per_rover_image = 0;
+  uint64_t bytes_written = 0;
+};
+
+// Builds the scene and writes it under `dir` (created if needed; existing files are replaced
+// atomically one by one). Uses all cores for rendering. Deterministic: the same options give
+// byte-identical files.
+Expected<SceneSummary> WriteScene(const SceneOptions& options, const std::string& dir);
+
+}  // namespace sim
+}  // namespace helimap
