@@ -1,0 +1,834 @@
+// In-house SURF (Bay et al., CVIU 2008). See surf.h for the algorithm and the threshold semantics;
+// this file comments on the implementation choices.
+
+#include "features/surf.h"
+
+#include <algorithm>
+#include <atomic>
+#include <cfloat>
+#include <cmath>
+#include <cstdint>
+#include <functional>
+#include <opencv2/core/utility.hpp>
+#include <string>
+#include <thread>
+#include <utility>
+
+namespace helimap::features {
+namespace {
+
+constexpr int kHaarSize0 = 9;    // Filter side of the first layer of the first octave (paper 3.3).
+constexpr int kHaarSizeInc = 6;  // Side increment between layers of octave 0 (doubles per octave).
+constexpr int kOriRadius = 6;    // Orientation samples within radius 6s (paper 4.1).
+constexpr double kOriSigma = 2.0;  // Gaussian weight of orientation samples, in units of s.
+constexpr double kOriWindowRad = CV_PI / 3.0;  // Sliding orientation window.
+constexpr int kPatchSize = 20;                 // Descriptor window side, in units of s (paper 4.2).
+constexpr double kDescSigma = 3.3;     // Gaussian weight of descriptor samples, in units of s.
+constexpr int kRowsPerTask = 32;       // Grid rows of a detection task (fixed: determinism).
+constexpr int kKeypointsPerTask = 64;  // Keypoints described per task.
+
+// ---------------------------------------------------------------------------------------------
+// Work distribution. The task list never depends on the thread count and each task writes only
+// its own outputs, so the result is the same for any number of threads.
+
+void RunTasks(int num_tasks, int num_threads, const std::function<void(int)>& task) {
+  if (num_tasks <= 0) return;
+  if (num_threads == 1 || num_tasks == 1) {
+    for (int i = 0; i < num_tasks; ++i) task(i);
+    return;
+  }
+  if (num_threads == 0) {
+    // OpenCV's pool: all cores, and no oversubscription when the caller is itself inside a
+    // cv::parallel_for_ (nested calls run serially there).
+    cv::parallel_for_(cv::Range(0, num_tasks), [&](const cv::Range& range) {
+      for (int i = range.start; i < range.end; ++i) task(i);
+    });
+    return;
+  }
+  std::atomic<int> next{0};
+  auto worker = [&]() {
+    for (int i = next.fetch_add(1); i < num_tasks; i = next.fetch_add(1)) task(i);
+  };
+  const int extra = std::min(num_threads, num_tasks) - 1;
+  std::vector<std::thread> threads;
+  threads.reserve(extra);
+  for (int t = 0; t < extra; ++t) threads.emplace_back(worker);
+  worker();
+  for (auto& thread : threads) thread.join();
+}
+
+// ---------------------------------------------------------------------------------------------
+// Integral image. Sums are kept modulo 2^32: a box sum computed with unsigned wrap-around
+// arithmetic is exact whenever the true sum fits in 32 bits (any box under 16.8 million pixels of
+// 8-bit data), whatever the size of the image, and 32-bit entries halve the memory traffic of the
+// Hessian loops compared with int64 or double.
+struct IntegralImage {
+  int width = 0;   // Image width; the table has width + 1 columns.
+  int height = 0;  // Image height; the table has height + 1 rows.
+  int stride = 0;  // width + 1.
+  std::vector<uint32_t> data;
+
+  // Entry (x, y) = sum of pixels [0, x) x [0, y).
+  uint32_t At(int x, int y) const { return data[static_cast<size_t>(y) * stride + x]; }
+
+  // Sum of pixels in [x0, x1) x [y0, y1); exact, see above.
+  int32_t BoxSum(int x0, int y0, int x1, int y1) const {
+    return static_cast<int32_t>(At(x1, y1) - At(x1, y0) - At(x0, y1) + At(x0, y0));
+  }
+};
+
+void BuildIntegralImage(const cv::Mat& gray8, IntegralImage* integral) {
+  const int w = gray8.cols, h = gray8.rows;
+  integral->width = w;
+  integral->height = h;
+  integral->stride = w + 1;
+  integral->data.assign(static_cast<size_t>(w + 1) * (h + 1), 0u);
+  for (int y = 0; y < h; ++y) {
+    const uint8_t* src = gray8.ptr<uint8_t>(y);
+    const uint32_t* above = &integral->data[static_cast<size_t>(y) * (w + 1)];
+    uint32_t* row = &integral->data[static_cast<size_t>(y + 1) * (w + 1)];
+    uint32_t run = 0;
+    row[0] = 0;
+    for (int x = 0; x < w; ++x) {
+      run += src[x];
+      row[x + 1] = above[x + 1] + run;
+    }
+  }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Box-filter geometry of one layer. OpenCV scales the 9x9 pattern of the paper's figure 1 to side
+// L by rounding ratio * coordinate with ratio = (float)L / 9; the same rounding is reproduced here
+// so that lobes, and therefore the responses, are the ones OpenCV computes.
+struct HessianFilter {
+  int size = 0;  // Filter side L in pixels.
+  // Offsets (in integral-image entries, relative to the filter's top-left corner) of the corners
+  // of the boxes: Dxx = (outer - 3 * middle) / lobe area, same for Dyy, Dxy from four boxes.
+  int xx_outer[4], xx_mid[4], yy_outer[4], yy_mid[4], xy[4][4];
+  float inv_area_xx = 0.f, inv_area_yy = 0.f, inv_area_xy = 0.f;
+};
+
+int ScaledCoord(int size, int v) { return cvRound(static_cast<float>(size) / 9.0f * v); }
+
+void BoxCorners(int x0, int y0, int x1, int y1, int stride, int* out) {
+  // Order: (x1,y1) + (x0,y0) - (x1,y0) - (x0,y1).
+  out[0] = y1 * stride + x1;
+  out[1] = y0 * stride + x0;
+  out[2] = y0 * stride + x1;
+  out[3] = y1 * stride + x0;
+}
+
+HessianFilter MakeHessianFilter(int size, int stride) {
+  HessianFilter f;
+  f.size = size;
+  const int c0 = ScaledCoord(size, 0), c1 = ScaledCoord(size, 1), c2 = ScaledCoord(size, 2),
+            c3 = ScaledCoord(size, 3), c4 = ScaledCoord(size, 4), c5 = ScaledCoord(size, 5),
+            c6 = ScaledCoord(size, 6), c7 = ScaledCoord(size, 7), c8 = ScaledCoord(size, 8),
+            c9 = ScaledCoord(size, 9);
+  // Filter sides are multiples of 3 (3 * (3 + 2k) * 2^o), so the three lobes of Dxx/Dyy have
+  // equal areas and S_left - 2 S_mid + S_right = S_outer - 3 S_mid.
+  assert(c3 - c0 == c6 - c3 && c6 - c3 == c9 - c6);
+  assert(c4 - c1 == c8 - c5);
+  BoxCorners(c0, c2, c9, c7, stride, f.xx_outer);
+  BoxCorners(c3, c2, c6, c7, stride, f.xx_mid);
+  BoxCorners(c2, c0, c7, c9, stride, f.yy_outer);
+  BoxCorners(c2, c3, c7, c6, stride, f.yy_mid);
+  BoxCorners(c1, c1, c4, c4, stride, f.xy[0]);  // +1
+  BoxCorners(c5, c1, c8, c4, stride, f.xy[1]);  // -1
+  BoxCorners(c1, c5, c4, c8, stride, f.xy[2]);  // -1
+  BoxCorners(c5, c5, c8, c8, stride, f.xy[3]);  // +1
+  f.inv_area_xx = 1.0f / static_cast<float>((c3 - c0) * (c7 - c2));
+  f.inv_area_yy = f.inv_area_xx;
+  f.inv_area_xy = 1.0f / static_cast<float>((c4 - c1) * (c4 - c1));
+  return f;
+}
+
+inline uint32_t Box(const uint32_t* p, const int* o) {
+  return p[o[0]] + p[o[1]] - p[o[2]] - p[o[3]];
+}
+
+// Dxx, Dyy, Dxy (normalized) of the filter whose top-left integral entry is at `p`.
+inline void HessianAt(const uint32_t* p, const HessianFilter& f, float* dxx, float* dyy,
+                      float* dxy) {
+  const uint32_t xx = Box(p, f.xx_outer) - 3u * Box(p, f.xx_mid);
+  const uint32_t yy = Box(p, f.yy_outer) - 3u * Box(p, f.yy_mid);
+  const uint32_t xy = Box(p, f.xy[0]) - Box(p, f.xy[1]) - Box(p, f.xy[2]) + Box(p, f.xy[3]);
+  *dxx = static_cast<float>(static_cast<int32_t>(xx)) * f.inv_area_xx;
+  *dyy = static_cast<float>(static_cast<int32_t>(yy)) * f.inv_area_yy;
+  *dxy = static_cast<float>(static_cast<int32_t>(xy)) * f.inv_area_xy;
+}
+
+// ---------------------------------------------------------------------------------------------
+// One octave of det(H) responses on a grid of step 2^o. Grid point (r, c) of a layer with filter
+// side L is the filter whose top-left pixel is (c * step - L / 2, r * step - L / 2); all layers of
+// an octave have sides of one parity, so their centres coincide (c * step, or c * step - 0.5 for
+// even sides, in OpenCV's pixel convention) and a true 3x3x3 neighbourhood exists.
+struct Layer {
+  HessianFilter filter;
+  int c_min = 0, c_max = -1, r_min = 0, r_max = -1;  // Grid points where the filter fits.
+  bool valid() const { return c_min <= c_max && r_min <= r_max; }
+};
+
+struct Octave {
+  int index = 0;
+  int step = 1;
+  int grid_w = 0, grid_h = 0;
+  std::vector<Layer> layers;
+};
+
+Octave MakeOctave(int index, int num_layers, const IntegralImage& integral) {
+  Octave oct;
+  oct.index = index;
+  oct.step = 1 << index;
+  oct.grid_w = (integral.width - 1) / oct.step + 1;
+  oct.grid_h = (integral.height - 1) / oct.step + 1;
+  for (int k = 0; k < num_layers; ++k) {
+    Layer layer;
+    const int size = (kHaarSize0 + kHaarSizeInc * k) << index;
+    layer.filter = MakeHessianFilter(size, integral.stride);
+    const int half = size / 2;
+    // c * step >= half and c * step - half + size <= width.
+    layer.c_min = (half + oct.step - 1) / oct.step;
+    layer.r_min = layer.c_min;
+    const int x_last = integral.width - (size - half);
+    const int y_last = integral.height - (size - half);
+    layer.c_max = x_last >= 0 ? x_last / oct.step : -1;
+    layer.r_max = y_last >= 0 ? y_last / oct.step : -1;
+    oct.layers.push_back(layer);
+  }
+  return oct;
+}
+
+// Fills grid rows [r0, r1) of a det(H) layer, where the filter fits, into `det`, whose first row
+// is grid row `row_offset` (grid_w floats per row).
+void ComputeDetRows(const IntegralImage& integral, const Octave& oct, const Layer& layer, int r0,
+                    int r1, int row_offset, float* det) {
+  const HessianFilter& f = layer.filter;
+  const int step = oct.step;
+  const int half = f.size / 2;
+  r0 = std::max(r0, layer.r_min);
+  r1 = std::min(r1, layer.r_max + 1);
+  for (int r = r0; r < r1; ++r) {
+    float* out = det + static_cast<size_t>(r - row_offset) * oct.grid_w;
+    const uint32_t* row =
+        integral.data.data() + static_cast<size_t>(r * step - half) * integral.stride;
+    if (step == 1) {
+      // Contiguous: written so that the compiler vectorizes it.
+      const uint32_t* base = row - half;
+      for (int c = layer.c_min; c <= layer.c_max; ++c) {
+        float dxx, dyy, dxy;
+        HessianAt(base + c, f, &dxx, &dyy, &dxy);
+        out[c] = dxx * dyy - 0.81f * dxy * dxy;
+      }
+    } else {
+      for (int c = layer.c_min; c <= layer.c_max; ++c) {
+        float dxx, dyy, dxy;
+        HessianAt(row + (c * step - half), f, &dxx, &dyy, &dxy);
+        out[c] = dxx * dyy - 0.81f * dxy * dxy;
+      }
+    }
+  }
+}
+
+// Solves the 3x3 system A x = b by Gaussian elimination with partial pivoting; false if singular.
+bool Solve3x3(double a[3][3], double b[3], double x[3]) {
+  for (int col = 0; col < 3; ++col) {
+    int pivot = col;
+    for (int r = col + 1; r < 3; ++r) {
+      if (std::abs(a[r][col]) > std::abs(a[pivot][col])) pivot = r;
+    }
+    if (std::abs(a[pivot][col]) < 1e-12) return false;
+    if (pivot != col) {
+      for (int k = 0; k < 3; ++k) std::swap(a[col][k], a[pivot][k]);
+      std::swap(b[col], b[pivot]);
+    }
+    for (int r = col + 1; r < 3; ++r) {
+      const double m = a[r][col] / a[col][col];
+      for (int k = col; k < 3; ++k) a[r][k] -= m * a[col][k];
+      b[r] -= m * b[col];
+    }
+  }
+  for (int r = 2; r >= 0; --r) {
+    double v = b[r];
+    for (int k = r + 1; k < 3; ++k) v -= a[r][k] * x[k];
+    x[r] = v / a[r][r];
+  }
+  return true;
+}
+
+// Finds the strict 3x3x3 maxima above `threshold` in rows [r0, r1) of middle layer k and refines
+// them (Brown & Lowe: one Newton step on the quadratic through the 27 samples, rejected when the
+// offset exceeds one sample in any dimension, as OpenCV does).
+// `dets[k]` holds layer k from grid row `row_offset` on, at least rows [r0 - 1, r1 + 1).
+void FindMaximaRows(const IntegralImage& integral, const Octave& oct, const float* const* dets,
+                    int row_offset, int k, float threshold, const cv::Mat& mask, int r0, int r1,
+                    std::vector<cv::KeyPoint>* out) {
+  const Layer& below = oct.layers[k - 1];
+  const Layer& layer = oct.layers[k];
+  const Layer& above = oct.layers[k + 1];
+  if (!above.valid()) return;
+  const int gw = oct.grid_w;
+  const int c_lo = above.c_min + 1, c_hi = above.c_max - 1;
+  r0 = std::max(r0, above.r_min + 1);
+  r1 = std::min(r1, above.r_max);
+  const float* d0 = dets[k - 1];
+  const float* d1 = dets[k];
+  const float* d2 = dets[k + 1];
+  const int size = layer.filter.size;
+  const int ds = size - below.filter.size;
+  const int step = oct.step;
+  for (int r = r0; r < r1; ++r) {
+    const size_t row = static_cast<size_t>(r - row_offset) * gw;
+    for (int c = c_lo; c <= c_hi; ++c) {
+      const float v = d1[row + c];
+      if (!(v > threshold)) continue;
+      float n[3][9];
+      const float* planes[3] = {d0, d1, d2};
+      bool is_max = true;
+      for (int s = 0; s < 3 && is_max; ++s) {
+        for (int dy = -1; dy <= 1; ++dy) {
+          const float* p = planes[s] + row + static_cast<ptrdiff_t>(dy) * gw + c;
+          for (int dx = -1; dx <= 1; ++dx) {
+            n[s][(dy + 1) * 3 + dx + 1] = p[dx];
+          }
+        }
+        for (int i = 0; i < 9; ++i) {
+          if (s == 1 && i == 4) continue;
+          if (!(v > n[s][i])) {
+            is_max = false;
+            break;
+          }
+        }
+      }
+      if (!is_max) continue;
+
+      // Derivatives by central differences; b is the negative gradient.
+      double b[3] = {-(n[1][5] - n[1][3]) / 2.0, -(n[1][7] - n[1][1]) / 2.0,
+                     -(n[2][4] - n[0][4]) / 2.0};
+      const double dxy = (n[1][8] - n[1][6] - n[1][2] + n[1][0]) / 4.0;
+      const double dxs = (n[2][5] - n[2][3] - n[0][5] + n[0][3]) / 4.0;
+      const double dys = (n[2][7] - n[2][1] - n[0][7] + n[0][1]) / 4.0;
+      double a[3][3] = {{n[1][3] - 2.0 * n[1][4] + n[1][5], dxy, dxs},
+                        {dxy, n[1][1] - 2.0 * n[1][4] + n[1][7], dys},
+                        {dxs, dys, n[0][4] - 2.0 * n[1][4] + n[2][4]}};
+      double x[3];
+      if (!Solve3x3(a, b, x)) continue;
+      if (!(std::abs(x[0]) <= 1.0 && std::abs(x[1]) <= 1.0 && std::abs(x[2]) <= 1.0)) continue;
+
+      // Filter centre in OpenCV's pixel convention.
+      const int half = size / 2;
+      const double centre_x = c * step - half + (size - 1) * 0.5;
+      const double centre_y = r * step - half + (size - 1) * 0.5;
+      const float px = static_cast<float>(centre_x + x[0] * step);
+      const float py = static_cast<float>(centre_y + x[1] * step);
+      if (!mask.empty()) {
+        const int mx = std::clamp(cvRound(px), 0, mask.cols - 1);
+        const int my = std::clamp(cvRound(py), 0, mask.rows - 1);
+        if (mask.at<uint8_t>(my, mx) == 0) continue;
+      }
+      // Sign of the Laplacian at the detected sample.
+      float dxx, dyy, dxy_unused;
+      HessianAt(integral.data.data() + static_cast<size_t>(r * step - half) * integral.stride +
+                    (c * step - half),
+                layer.filter, &dxx, &dyy, &dxy_unused);
+      const float trace = dxx + dyy;
+      cv::KeyPoint kp(cv::Point2f(px, py), static_cast<float>(size + x[2] * ds), -1.0f, v,
+                      oct.index, trace > 0 ? 1 : -1);
+      out->push_back(kp);
+    }
+  }
+}
+
+bool KeypointBefore(const cv::KeyPoint& a, const cv::KeyPoint& b) {
+  if (a.response != b.response) return a.response > b.response;
+  if (a.size != b.size) return a.size > b.size;
+  if (a.octave != b.octave) return a.octave > b.octave;
+  if (a.pt.y != b.pt.y) return a.pt.y < b.pt.y;
+  if (a.pt.x != b.pt.x) return a.pt.x < b.pt.x;
+  return a.class_id < b.class_id;
+}
+
+// The scale space is processed in bands of rows: a task computes every layer of its octave for
+// its rows plus one above and one below (the 3x3x3 neighbourhood) into a per-thread buffer and
+// searches it for maxima right away. Compared with whole layers (OpenCV keeps all of them, 40 MB
+// for 1600x1200) this keeps the working set near the cache and costs about 2 / kRowsPerTask of
+// recomputed rows.
+void DetectKeypoints(const IntegralImage& integral, const SurfOptions& options, const cv::Mat& mask,
+                     std::vector<cv::KeyPoint>* keypoints) {
+  keypoints->clear();
+  const int num_layers = options.num_octave_layers + 2;
+  const float threshold = static_cast<float>(options.hessian_threshold);
+  struct Band {
+    int octave, r0, r1;
+  };
+  std::vector<Octave> octaves;
+  std::vector<Band> bands;
+  for (int o = 0; o < options.num_octaves; ++o) {
+    Octave oct = MakeOctave(o, num_layers, integral);
+    // Detection in layer k needs layers k - 1..k + 1; without layer 2 the octave finds nothing.
+    if (!oct.layers[2].valid()) break;
+    for (int r0 = 0; r0 < oct.grid_h; r0 += kRowsPerTask) {
+      bands.push_back({o, r0, std::min(oct.grid_h, r0 + kRowsPerTask)});
+    }
+    octaves.push_back(std::move(oct));
+  }
+  std::vector<std::vector<cv::KeyPoint>> found(bands.size());
+  RunTasks(static_cast<int>(bands.size()), options.num_threads, [&](int task) {
+    const Band& band = bands[task];
+    const Octave& oct = octaves[band.octave];
+    const int row_offset = band.r0 - 1;
+    const size_t layer_cells = static_cast<size_t>(band.r1 - band.r0 + 2) * oct.grid_w;
+    // Reused across tasks of a thread; only cells written by this task are read.
+    thread_local std::vector<float> buffer;
+    if (buffer.size() < layer_cells * num_layers) buffer.resize(layer_cells * num_layers);
+    std::vector<const float*> dets(num_layers);
+    for (int k = 0; k < num_layers; ++k) {
+      float* det = buffer.data() + layer_cells * k;
+      dets[k] = det;
+      if (oct.layers[k].valid()) {
+        ComputeDetRows(integral, oct, oct.layers[k], band.r0 - 1, band.r1 + 1, row_offset, det);
+      }
+    }
+    for (int k = 1; k <= options.num_octave_layers; ++k) {
+      FindMaximaRows(integral, oct, dets.data(), row_offset, k, threshold, mask, band.r0, band.r1,
+                     &found[task]);
+    }
+  });
+  for (const auto& f : found) keypoints->insert(keypoints->end(), f.begin(), f.end());
+  std::stable_sort(keypoints->begin(), keypoints->end(), KeypointBefore);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Orientation and descriptor.
+
+struct OrientationSample {
+  int i, j;       // Grid offset in units of s.
+  double weight;  // Gaussian weight.
+};
+
+const std::vector<OrientationSample>& OrientationSamples() {
+  static const std::vector<OrientationSample> samples = [] {
+    std::vector<OrientationSample> v;
+    for (int i = -kOriRadius; i <= kOriRadius; ++i) {
+      for (int j = -kOriRadius; j <= kOriRadius; ++j) {
+        if (i * i + j * j > kOriRadius * kOriRadius) continue;
+        v.push_back({i, j, std::exp(-(i * i + j * j) / (2.0 * kOriSigma * kOriSigma))});
+      }
+    }
+    return v;
+  }();
+  return samples;
+}
+
+const std::vector<float>& DescriptorWeights() {
+  static const std::vector<float> weights = [] {
+    std::vector<float> w(kPatchSize * kPatchSize);
+    const double c = (kPatchSize - 1) / 2.0;
+    for (int i = 0; i < kPatchSize; ++i) {
+      for (int j = 0; j < kPatchSize; ++j) {
+        const double d2 = (i - c) * (i - c) + (j - c) * (j - c);
+        w[i * kPatchSize + j] = static_cast<float>(std::exp(-d2 / (2.0 * kDescSigma * kDescSigma)));
+      }
+    }
+    return w;
+  }();
+  return weights;
+}
+
+// atan2 by a fixed polynomial (max error 1e-5 rad): plain arithmetic, so the result does not
+// depend on which libm variant the CPU dispatches to, and several times faster.
+double Atan2(double y, double x) {
+  const double ax = std::abs(x), ay = std::abs(y);
+  if (ax == 0.0 && ay == 0.0) return 0.0;
+  const double a = std::min(ax, ay) / std::max(ax, ay);
+  const double t = a * a;
+  // Minimax odd polynomial for atan on [0, 1].
+  double r = ((((((-0.0040540580 * t + 0.0218612288) * t - 0.0559098861) * t + 0.0964200441) * t -
+                0.1390853351) *
+                   t +
+               0.1994653599) *
+                  t -
+              0.3332985605) *
+                 t +
+             0.9999993329;
+  r *= a;
+  if (ay > ax) r = CV_PI / 2 - r;
+  if (x < 0) r = CV_PI - r;
+  if (y < 0) r = -r;
+  return r;
+}
+
+// Interpolates the integral image at real coordinates (integral-image frame, inside [0, W] x
+// [0, H]) relative to the entry `ref`. The integral image of a piecewise-constant image is exactly
+// bilinear inside each cell, so box sums from such values are exact area integrals of boxes with
+// real-valued corners. Subtracting a nearby entry cancels the 32-bit wrap-around, provided the
+// true difference fits in 31 bits (callers check FitsRelative()).
+inline double RelativeIntegral(const IntegralImage& integral, uint32_t ref, double x, double y) {
+  const int ix = std::min(static_cast<int>(x), integral.width - 1);
+  const int iy = std::min(static_cast<int>(y), integral.height - 1);
+  const double fx = x - ix, fy = y - iy;
+  const uint32_t* p = integral.data.data() + static_cast<size_t>(iy) * integral.stride + ix;
+  const double v00 = static_cast<int32_t>(p[0] - ref), v01 = static_cast<int32_t>(p[1] - ref);
+  const double v10 = static_cast<int32_t>(p[integral.stride] - ref);
+  const double v11 = static_cast<int32_t>(p[integral.stride + 1] - ref);
+  return (1.0 - fy) * (v00 + fx * (v01 - v00)) + fy * (v10 + fx * (v11 - v10));
+}
+
+// True if integral values within a square of side `extent` pixels differ by less than 2^31:
+// I(x, y) - I(x', y') <= 255 * (H * |x - x'| + W * |y - y'|).
+bool FitsRelative(const IntegralImage& integral, double extent) {
+  return 255.0 * (static_cast<double>(integral.width) + integral.height) * (extent + 2.0) < 2.0e9;
+}
+
+// Dominant direction (radians, image frame: from +x towards +y) of the Gaussian-weighted Haar
+// responses of side 4s in a radius-6s circle, by a pi/3 window sliding over the sorted response
+// angles (every window start at a response angle is tried, so the maximum is exact).
+double DominantOrientation(const IntegralImage& integral, double cx, double cy, double s) {
+  const auto& samples = OrientationSamples();
+  struct Resp {
+    double angle, x, y;
+  };
+  Resp resp[(2 * kOriRadius + 1) * (2 * kOriRadius + 1)];
+  int n = 0;
+  // Wavelets sit at the exact (sub-pixel) sample positions: integer placement would move them by
+  // up to half a pixel, a large fraction of s at fine scales. Samples are s apart and the wavelet
+  // halves 2s wide, so every corner lies on the grid (cx + m s, cy + n s), |m|, |n| <= 8: the
+  // integral image is interpolated once per grid node.
+  constexpr int kR = kOriRadius + 2;
+  constexpr int kG = 2 * kR + 1;
+  const double w = integral.width, h = integral.height;
+  if (FitsRelative(integral, 2 * kR * s)) {
+    const uint32_t ref = integral.At(std::clamp(static_cast<int>(cx), 0, integral.width),
+                                     std::clamp(static_cast<int>(cy), 0, integral.height));
+    double grid[kG][kG];
+    bool inside_x[kG], inside_y[kG];
+    double gx[kG], gy[kG];
+    for (int m = 0; m < kG; ++m) {
+      gx[m] = cx + 0.5 + (m - kR) * s;  // Pixel k covers [k, k + 1) in the integral frame.
+      gy[m] = cy + 0.5 + (m - kR) * s;
+      inside_x[m] = gx[m] >= 0.0 && gx[m] <= w;
+      inside_y[m] = gy[m] >= 0.0 && gy[m] <= h;
+    }
+    for (int a = 0; a < kG; ++a) {
+      if (!inside_y[a]) continue;
+      for (int b = 0; b < kG; ++b) {
+        if (inside_x[b]) grid[a][b] = RelativeIntegral(integral, ref, gx[b], gy[a]);
+      }
+    }
+    const double inv_half_area = 1.0 / (8.0 * s * s);
+    for (const auto& smp : samples) {
+      const int a = smp.i + kR, b = smp.j + kR;  // Grid node of the sample centre.
+      if (!inside_y[a - 2] || !inside_y[a + 2] || !inside_x[b - 2] || !inside_x[b + 2]) continue;
+      const double right =
+          grid[a + 2][b + 2] - grid[a - 2][b + 2] - grid[a + 2][b] + grid[a - 2][b];
+      const double left = grid[a + 2][b] - grid[a - 2][b] - grid[a + 2][b - 2] + grid[a - 2][b - 2];
+      const double bottom =
+          grid[a + 2][b + 2] - grid[a][b + 2] - grid[a + 2][b - 2] + grid[a][b - 2];
+      const double top = grid[a][b + 2] - grid[a - 2][b + 2] - grid[a][b - 2] + grid[a - 2][b - 2];
+      const double vx = (right - left) * inv_half_area * smp.weight;
+      const double vy = (bottom - top) * inv_half_area * smp.weight;
+      if (vx == 0.0 && vy == 0.0) continue;
+      resp[n++] = {Atan2(vy, vx), vx, vy};
+    }
+  } else {
+    // A huge keypoint on a huge image: integer placement, each box sum exact on its own.
+    const int wav = std::max(2, 2 * cvRound(2.0 * s));
+    const int wav_half = wav / 2;
+    const double inv_half_area = 1.0 / (static_cast<double>(wav) * wav_half);
+    for (const auto& smp : samples) {
+      const int x = cvRound(cx + smp.j * s - (wav - 1) * 0.5);
+      const int y = cvRound(cy + smp.i * s - (wav - 1) * 0.5);
+      if (x < 0 || y < 0 || x + wav > integral.width || y + wav > integral.height) continue;
+      const double vx = (static_cast<double>(integral.BoxSum(x + wav_half, y, x + wav, y + wav)) -
+                         integral.BoxSum(x, y, x + wav_half, y + wav)) *
+                        inv_half_area * smp.weight;
+      const double vy = (static_cast<double>(integral.BoxSum(x, y + wav_half, x + wav, y + wav)) -
+                         integral.BoxSum(x, y, x + wav, y + wav_half)) *
+                        inv_half_area * smp.weight;
+      if (vx == 0.0 && vy == 0.0) continue;
+      resp[n++] = {Atan2(vy, vx), vx, vy};
+    }
+  }
+  if (n == 0) return 0.0;
+  std::sort(resp, resp + n, [](const Resp& a, const Resp& b) {
+    if (a.angle != b.angle) return a.angle < b.angle;
+    if (a.x != b.x) return a.x < b.x;
+    return a.y < b.y;
+  });
+  // Prefix sums over the sequence unrolled twice around the circle.
+  double px[2 * (2 * kOriRadius + 1) * (2 * kOriRadius + 1) + 1], py[sizeof(px) / sizeof(px[0])];
+  px[0] = py[0] = 0.0;
+  for (int k = 0; k < 2 * n; ++k) {
+    px[k + 1] = px[k] + resp[k % n].x;
+    py[k + 1] = py[k] + resp[k % n].y;
+  }
+  double best = -1.0, best_x = 0.0, best_y = 0.0;
+  int end = 0;
+  for (int start = 0; start < n; ++start) {
+    const double limit = resp[start].angle + kOriWindowRad;
+    if (end < start) end = start;
+    while (end < start + n) {
+      const double a = end < n ? resp[end].angle : resp[end - n].angle + 2.0 * CV_PI;
+      if (a >= limit) break;
+      ++end;
+    }
+    const double sx = px[end] - px[start], sy = py[end] - py[start];
+    const double mod = sx * sx + sy * sy;
+    if (mod > best) {
+      best = mod;
+      best_x = sx;
+      best_y = sy;
+    }
+  }
+  return Atan2(best_y, best_x);
+}
+
+// Mean intensity over the axis-aligned square of side `side` centred at (x, y) (OpenCV pixel
+// convention), clipped to the image. The integral image of a piecewise-constant image is exactly
+// bilinear inside each cell, so interpolating it bilinearly gives the exact area integral of a
+// box with real-valued corners. Written as a weighted sum of 16 integer box sums (each exact, see
+// IntegralImage) so that it stays exact for images of any size.
+double BoxMean(const IntegralImage& integral, double x, double y, double side) {
+  const double w = integral.width, h = integral.height;
+  const double half = 0.5 * side;
+  // To integral-image coordinates (pixel k covers [k, k + 1)).
+  const double cx = std::clamp(x + 0.5, 0.0, w), cy = std::clamp(y + 0.5, 0.0, h);
+  const double x0 = std::max(0.0, cx - half), x1 = std::min(w, cx + half);
+  const double y0 = std::max(0.0, cy - half), y1 = std::min(h, cy + half);
+  const double area = (x1 - x0) * (y1 - y0);
+  if (!(area > 0.0)) {
+    const int px = std::clamp(static_cast<int>(std::floor(cx)), 0, integral.width - 1);
+    const int py = std::clamp(static_cast<int>(std::floor(cy)), 0, integral.height - 1);
+    return integral.BoxSum(px, py, px + 1, py + 1);
+  }
+  // Integer cell and fraction of each bound; a bound at the far edge uses the last cell with
+  // fraction 1 so that no entry beyond the table is read.
+  auto split = [](double v, int limit, int* i, double* f) {
+    int iv = static_cast<int>(std::floor(v));
+    if (iv >= limit) iv = limit - 1;
+    *i = iv;
+    *f = v - iv;
+  };
+  int ix0, ix1, iy0, iy1;
+  double fx0, fx1, fy0, fy1;
+  split(x0, integral.width, &ix0, &fx0);
+  split(x1, integral.width, &ix1, &fx1);
+  split(y0, integral.height, &iy0, &fy0);
+  split(y1, integral.height, &iy1, &fy1);
+  const double wx0[2] = {1.0 - fx0, fx0}, wx1[2] = {1.0 - fx1, fx1};
+  const double wy0[2] = {1.0 - fy0, fy0}, wy1[2] = {1.0 - fy1, fy1};
+  double sum = 0.0;
+  for (int b0 = 0; b0 < 2; ++b0) {
+    for (int b1 = 0; b1 < 2; ++b1) {
+      const double wy = wy0[b0] * wy1[b1];
+      if (wy == 0.0) continue;
+      for (int a0 = 0; a0 < 2; ++a0) {
+        for (int a1 = 0; a1 < 2; ++a1) {
+          const double wxy = wx0[a0] * wx1[a1] * wy;
+          if (wxy == 0.0) continue;
+          sum += wxy * integral.BoxSum(ix0 + a0, iy0 + b0, ix1 + a1, iy1 + b1);
+        }
+      }
+    }
+  }
+  return sum / area;
+}
+
+// Descriptor of one keypoint into `vec` (64 or 128 floats). The 20s window is resampled on a grid
+// of step s along the rotated axes (each sample the mean over an s x s box, like OpenCV's
+// INTER_AREA reduction of its window to 20 x 20), then Haar responses of side 2s are differences
+// of adjacent samples (paper 4.2: dx along the keypoint direction, dy across it).
+void Describe(const IntegralImage& integral, double cx, double cy, double s, double angle_rad,
+              bool extended, float* vec) {
+  constexpr int kN = kPatchSize + 1;
+  float patch[kN][kN];
+  const double cos_a = std::cos(angle_rad), sin_a = std::sin(angle_rad);
+  const double c = kPatchSize / 2.0;
+  // Fast path: the whole window (radius < 10 sqrt(2) s + s) inside the image, and differences of
+  // integral entries within one box small enough for RelativeIntegral(); else BoxMean().
+  const double reach = 15.2 * s + 1.0;
+  const bool fast = cx - reach >= 0 && cy - reach >= 0 && cx + reach <= integral.width - 1 &&
+                    cy + reach <= integral.height - 1 && FitsRelative(integral, s + 1.0);
+  const double half = 0.5 * s, inv_area = 1.0 / (s * s);
+  for (int i = 0; i < kN; ++i) {
+    for (int j = 0; j < kN; ++j) {
+      const double u = (j - c) * s, v = (i - c) * s;  // Along / across the keypoint direction.
+      const double x = cx + u * cos_a - v * sin_a;
+      const double y = cy + u * sin_a + v * cos_a;
+      if (fast) {
+        const double x0 = x + 0.5 - half, y0 = y + 0.5 - half, x1 = x0 + s, y1 = y0 + s;
+        const uint32_t ref = integral.At(static_cast<int>(x0), static_cast<int>(y0));
+        const double sum =
+            RelativeIntegral(integral, ref, x1, y1) - RelativeIntegral(integral, ref, x1, y0) -
+            RelativeIntegral(integral, ref, x0, y1) + RelativeIntegral(integral, ref, x0, y0);
+        patch[i][j] = static_cast<float>(sum * inv_area);
+      } else {
+        patch[i][j] = static_cast<float>(BoxMean(integral, x, y, s));
+      }
+    }
+  }
+  const std::vector<float>& weights = DescriptorWeights();
+  float dx[kPatchSize][kPatchSize], dy[kPatchSize][kPatchSize];
+  for (int i = 0; i < kPatchSize; ++i) {
+    for (int j = 0; j < kPatchSize; ++j) {
+      const float w = weights[i * kPatchSize + j];
+      dx[i][j] = (patch[i][j + 1] - patch[i][j] + patch[i + 1][j + 1] - patch[i + 1][j]) * w;
+      dy[i][j] = (patch[i + 1][j] - patch[i][j] + patch[i + 1][j + 1] - patch[i][j + 1]) * w;
+    }
+  }
+  const int dims = extended ? 128 : 64;
+  std::fill(vec, vec + dims, 0.0f);
+  float* cell = vec;
+  for (int ci = 0; ci < 4; ++ci) {
+    for (int cj = 0; cj < 4; ++cj) {
+      for (int y = ci * 5; y < ci * 5 + 5; ++y) {
+        for (int x = cj * 5; x < cj * 5 + 5; ++x) {
+          const float tx = dx[y][x], ty = dy[y][x];
+          if (extended) {
+            if (ty >= 0) {
+              cell[0] += tx;
+              cell[1] += std::abs(tx);
+            } else {
+              cell[2] += tx;
+              cell[3] += std::abs(tx);
+            }
+            if (tx >= 0) {
+              cell[4] += ty;
+              cell[5] += std::abs(ty);
+            } else {
+              cell[6] += ty;
+              cell[7] += std::abs(ty);
+            }
+          } else {
+            cell[0] += tx;
+            cell[1] += ty;
+            cell[2] += std::abs(tx);
+            cell[3] += std::abs(ty);
+          }
+        }
+      }
+      cell += extended ? 8 : 4;
+    }
+  }
+  double sq = 0.0;
+  for (int k = 0; k < dims; ++k) sq += static_cast<double>(vec[k]) * vec[k];
+  const float scale = static_cast<float>(1.0 / (std::sqrt(sq) + FLT_EPSILON));
+  for (int k = 0; k < dims; ++k) vec[k] *= scale;
+}
+
+// Orientation (unless upright) and descriptor (if `descriptors` is not null) of every keypoint.
+void OrientAndDescribe(const IntegralImage& integral, const SurfOptions& options,
+                       std::vector<cv::KeyPoint>* keypoints, cv::Mat* descriptors) {
+  const int n = static_cast<int>(keypoints->size());
+  const int dims = options.extended ? 128 : 64;
+  if (descriptors != nullptr) descriptors->create(n, dims, CV_32F);
+  // Keypoints are visited in image order (by row bands, then x) rather than by response, so that
+  // consecutive ones read nearby parts of the integral image; each writes only its own outputs.
+  std::vector<int> order(n);
+  for (int k = 0; k < n; ++k) order[k] = k;
+  std::sort(order.begin(), order.end(), [&](int a, int b) {
+    const cv::Point2f& pa = (*keypoints)[a].pt;
+    const cv::Point2f& pb = (*keypoints)[b].pt;
+    const int band_a = static_cast<int>(pa.y) / 32, band_b = static_cast<int>(pb.y) / 32;
+    if (band_a != band_b) return band_a < band_b;
+    if (pa.x != pb.x) return pa.x < pb.x;
+    return a < b;
+  });
+  const int tasks = (n + kKeypointsPerTask - 1) / kKeypointsPerTask;
+  RunTasks(tasks, options.num_threads, [&](int task) {
+    const int end = std::min(n, (task + 1) * kKeypointsPerTask);
+    for (int t = task * kKeypointsPerTask; t < end; ++t) {
+      const int k = order[t];
+      cv::KeyPoint& kp = (*keypoints)[k];
+      const double s = 1.2 * kp.size / 9.0;
+      double angle_rad = 0.0;
+      if (options.upright) {
+        kp.angle = -1.0f;
+      } else {
+        angle_rad = DominantOrientation(integral, kp.pt.x, kp.pt.y, s);
+        double deg = angle_rad * 180.0 / CV_PI;
+        if (deg < 0.0) deg += 360.0;
+        float fdeg = static_cast<float>(deg);
+        if (fdeg >= 360.0f) fdeg = 0.0f;
+        kp.angle = fdeg;
+      }
+      if (descriptors != nullptr) {
+        Describe(integral, kp.pt.x, kp.pt.y, s, angle_rad, options.extended,
+                 descriptors->ptr<float>(k));
+      }
+    }
+  });
+}
+
+Status CheckImage(const cv::Mat& gray8) {
+  if (gray8.empty()) return Status::InvalidArgument("SURF: the image is empty");
+  if (gray8.type() != CV_8UC1) {
+    return Status::InvalidArgument(
+        "SURF: the image must be 8-bit single-channel (CV_8UC1), got type " +
+        std::to_string(gray8.type()) + " with " + std::to_string(gray8.channels()) + " channel(s)");
+  }
+  return Status::Ok();
+}
+
+}  // namespace
+
+Status SurfOptions::Check() const {
+  if (!std::isfinite(hessian_threshold) || hessian_threshold < 0.0) {
+    return Status::InvalidArgument("SurfOptions.hessian_threshold must be finite and >= 0, got " +
+                                   std::to_string(hessian_threshold));
+  }
+  if (num_octaves < 1 || num_octaves > 8) {
+    return Status::InvalidArgument("SurfOptions.num_octaves must be in 1..8, got " +
+                                   std::to_string(num_octaves));
+  }
+  if (num_octave_layers < 1 || num_octave_layers > 8) {
+    return Status::InvalidArgument("SurfOptions.num_octave_layers must be in 1..8, got " +
+                                   std::to_string(num_octave_layers));
+  }
+  if (num_threads < 0) {
+    return Status::InvalidArgument("SurfOptions.num_threads must be >= 0 (0 = all cores), got " +
+                                   std::to_string(num_threads));
+  }
+  return Status::Ok();
+}
+
+Status DetectAndComputeSurf(const cv::Mat& gray8, const SurfOptions& options,
+                            std::vector<cv::KeyPoint>* keypoints, cv::Mat* descriptors,
+                            const cv::Mat& mask) {
+  if (keypoints == nullptr) return Status::InvalidArgument("SURF: keypoints output is null");
+  HELIMAP_RETURN_IF_ERROR(options.Check());
+  HELIMAP_RETURN_IF_ERROR(CheckImage(gray8));
+  if (!mask.empty() && (mask.type() != CV_8UC1 || mask.size() != gray8.size())) {
+    return Status::InvalidArgument(
+        "SURF: the mask must be CV_8UC1 of the image size " + std::to_string(gray8.cols) + "x" +
+        std::to_string(gray8.rows) + ", got " + std::to_string(mask.cols) + "x" +
+        std::to_string(mask.rows) + " of type " + std::to_string(mask.type()));
+  }
+  IntegralImage integral;
+  BuildIntegralImage(gray8, &integral);
+  DetectKeypoints(integral, options, mask, keypoints);
+  OrientAndDescribe(integral, options, keypoints, descriptors);
+  return Status::Ok();
+}
+
+Status ComputeSurfDescriptors(const cv::Mat& gray8, const SurfOptions& options,
+                              std::vector<cv::KeyPoint>* keypoints, cv::Mat* descriptors) {
+  if (keypoints == nullptr) return Status::InvalidArgument("SURF: keypoints input is null");
+  if (descriptors == nullptr) return Status::InvalidArgument("SURF: descriptors output is null");
+  HELIMAP_RETURN_IF_ERROR(options.Check());
+  HELIMAP_RETURN_IF_ERROR(CheckImage(gray8));
+  for (size_t i = 0; i < keypoints->size(); ++i) {
+    const cv::KeyPoint& kp = (*keypoints)[i];
+    if (!(kp.size > 0.0f) || !std::isfinite(kp.size) || !std::isfinite(kp.pt.x) ||
+        !std::isfinite(kp.pt.y)) {
+      return Status::InvalidArgument("SURF: keypoint " + std::to_string(i) +
+                                     " has a non-positive size or a non-finite position");
+    }
+  }
+  IntegralImage integral;
+  BuildIntegralImage(gray8, &integral);
+  OrientAndDescribe(integral, options, keypoints, descriptors);
+  return Status::Ok();
+}
+
+}  // namespace helimap::features
