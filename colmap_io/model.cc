@@ -1,14 +1,15 @@
 #include "colmap_io/model.h"
 
 #include <cctype>
-#include <cerrno>
+#include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <limits>
-#include <sstream>
+#include <string_view>
 #include <type_traits>
+#include <unordered_map>
 
 #include "base/file_util.h"
 
@@ -101,84 +102,81 @@ Status TrailingBytes(const char* file, const ByteReader& r) {
                             std::to_string(r.pos()));
 }
 
-// %.17g formatting, which round-trips every double, like COLMAP's precision(17) streams.
+// Shortest decimal that reads back to the same double (std::to_chars), so text models round-trip
+// exactly; COLMAP itself prints 17 significant digits, which reads back identically.
 void AppendDouble(std::string* out, double v) {
-  char buf[40];
-  std::snprintf(buf, sizeof(buf), "%.17g", v);
-  out->append(buf);
+  char buf[64];
+  const std::to_chars_result r = std::to_chars(buf, buf + sizeof(buf), v);
+  out->append(buf, r.ptr);
+}
+
+template <typename Int>
+void AppendInt(std::string* out, Int v) {
+  char buf[32];
+  const std::to_chars_result r = std::to_chars(buf, buf + sizeof(buf), v);
+  out->append(buf, r.ptr);
 }
 
 // ---- text parsing helpers ----------------------------------------------------------------
 
-std::vector<std::string> SplitWhitespace(const std::string& line) {
-  std::vector<std::string> tokens;
+bool IsSpace(char c) { return std::isspace(static_cast<unsigned char>(c)) != 0; }
+
+// Tokens of a line; views into `line`.
+void SplitWhitespace(std::string_view line, std::vector<std::string_view>* tokens) {
+  tokens->clear();
   size_t i = 0;
   while (i < line.size()) {
-    while (i < line.size() && std::isspace(static_cast<unsigned char>(line[i]))) ++i;
+    while (i < line.size() && IsSpace(line[i])) ++i;
     size_t j = i;
-    while (j < line.size() && !std::isspace(static_cast<unsigned char>(line[j]))) ++j;
-    if (j > i) tokens.push_back(line.substr(i, j - i));
+    while (j < line.size() && !IsSpace(line[j])) ++j;
+    if (j > i) tokens->push_back(line.substr(i, j - i));
     i = j;
   }
-  return tokens;
 }
 
-bool IsBlankOrComment(const std::string& line) {
+bool IsBlankOrComment(std::string_view line) {
   for (char c : line) {
-    if (std::isspace(static_cast<unsigned char>(c))) continue;
+    if (IsSpace(c)) continue;
     return c == '#';
   }
   return true;
 }
 
-bool ParseDouble(const std::string& s, double* out) {
+bool ParseDouble(std::string_view s, double* out) {
   if (s.empty()) return false;
+  const std::from_chars_result r = std::from_chars(s.data(), s.data() + s.size(), *out);
+  if (r.ec == std::errc() && r.ptr == s.data() + s.size()) return true;
+  // from_chars rejects a leading '+' and reports out-of-range values; strtod accepts both
+  // (overflow gives inf, underflow a denormal or zero), as COLMAP's std::stold-based reader does.
+  const std::string copy(s);
   char* end = nullptr;
-  errno = 0;
-  const double v = std::strtod(s.c_str(), &end);
-  if (end != s.c_str() + s.size()) return false;
-  // ERANGE on underflow still yields a usable (denormal or zero) value; overflow gives inf.
+  const double v = std::strtod(copy.c_str(), &end);
+  if (end != copy.c_str() + copy.size()) return false;
   *out = v;
   return true;
 }
 
-bool ParseInt64(const std::string& s, int64_t* out) {
+template <typename Int>
+bool ParseInt(std::string_view s, Int* out) {
   if (s.empty()) return false;
-  char* end = nullptr;
-  errno = 0;
-  const long long v = std::strtoll(s.c_str(), &end, 10);
-  if (end != s.c_str() + s.size() || errno == ERANGE) return false;
-  *out = v;
-  return true;
+  const std::from_chars_result r = std::from_chars(s.data(), s.data() + s.size(), *out);
+  return r.ec == std::errc() && r.ptr == s.data() + s.size();
 }
 
-bool ParseUint64(const std::string& s, uint64_t* out) {
-  if (s.empty() || s[0] == '-' || s[0] == '+') return false;
-  char* end = nullptr;
-  errno = 0;
-  const unsigned long long v = std::strtoull(s.c_str(), &end, 10);
-  if (end != s.c_str() + s.size() || errno == ERANGE) return false;
-  *out = v;
-  return true;
-}
+bool ParseInt64(std::string_view s, int64_t* out) { return ParseInt(s, out); }
+bool ParseUint64(std::string_view s, uint64_t* out) { return ParseInt(s, out); }
+bool ParseUint32(std::string_view s, uint32_t* out) { return ParseInt(s, out); }
 
-bool ParseUint32(const std::string& s, uint32_t* out) {
-  uint64_t v = 0;
-  if (!ParseUint64(s, &v) || v > std::numeric_limits<uint32_t>::max()) return false;
-  *out = static_cast<uint32_t>(v);
-  return true;
-}
-
-// Splits text into lines, keeping line numbers (1-based). Handles "\r\n".
-std::vector<std::string> SplitLines(const std::string& text) {
-  std::vector<std::string> lines;
+// Splits text into lines (views into `text`); index i is line i + 1. Handles "\r\n".
+std::vector<std::string_view> SplitLines(std::string_view text) {
+  std::vector<std::string_view> lines;
   size_t start = 0;
   while (start < text.size()) {
     size_t end = text.find('\n', start);
-    if (end == std::string::npos) end = text.size();
-    std::string line = text.substr(start, end - start);
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    lines.push_back(std::move(line));
+    if (end == std::string_view::npos) end = text.size();
+    std::string_view line = text.substr(start, end - start);
+    if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
+    lines.push_back(line);
     start = end + 1;
   }
   return lines;
@@ -432,19 +430,20 @@ std::string SerializePoints3DBin(const std::map<int64_t, Point3D>& points3d) {
 Expected<std::map<uint32_t, Camera>> ParseCamerasText(const std::string& text) {
   constexpr const char* kFile = "cameras.txt";
   std::map<uint32_t, Camera> cameras;
-  const std::vector<std::string> lines = SplitLines(text);
+  const std::vector<std::string_view> lines = SplitLines(text);
+  std::vector<std::string_view> tok;
   for (size_t i = 0; i < lines.size(); ++i) {
     if (IsBlankOrComment(lines[i])) continue;
     const size_t line_no = i + 1;
-    const std::vector<std::string> tok = SplitWhitespace(lines[i]);
+    SplitWhitespace(lines[i], &tok);
     if (tok.size() < 4) {
       return LineError(kFile, line_no, "expected CAMERA_ID MODEL WIDTH HEIGHT PARAMS[]");
     }
     Camera cam;
     if (!ParseUint32(tok[0], &cam.camera_id)) {
-      return LineError(kFile, line_no, "bad CAMERA_ID '" + tok[0] + "'");
+      return LineError(kFile, line_no, "bad CAMERA_ID '" + std::string(tok[0]) + "'");
     }
-    Expected<CameraModelId> model = CameraModelIdFromName(tok[1]);
+    Expected<CameraModelId> model = CameraModelIdFromName(std::string(tok[1]));
     if (!model.ok()) return LineError(kFile, line_no, model.status().message());
     cam.model_id = *model;
     if (!ParseUint64(tok[2], &cam.width) || !ParseUint64(tok[3], &cam.height)) {
@@ -459,11 +458,11 @@ Expected<std::map<uint32_t, Camera>> ParseCamerasText(const std::string& text) {
     cam.params.resize(n);
     for (size_t k = 0; k < n; ++k) {
       if (!ParseDouble(tok[4 + k], &cam.params[k])) {
-        return LineError(kFile, line_no, "bad param '" + tok[4 + k] + "'");
+        return LineError(kFile, line_no, "bad param '" + std::string(tok[4 + k]) + "'");
       }
     }
     if (!cameras.emplace(cam.camera_id, cam).second) {
-      return LineError(kFile, line_no, "duplicate CAMERA_ID " + tok[0]);
+      return LineError(kFile, line_no, "duplicate CAMERA_ID " + std::string(tok[0]));
     }
   }
   return cameras;
@@ -472,11 +471,12 @@ Expected<std::map<uint32_t, Camera>> ParseCamerasText(const std::string& text) {
 Expected<std::map<uint32_t, Image>> ParseImagesText(const std::string& text) {
   constexpr const char* kFile = "images.txt";
   std::map<uint32_t, Image> images;
-  const std::vector<std::string> lines = SplitLines(text);
+  const std::vector<std::string_view> lines = SplitLines(text);
+  std::vector<std::string_view> tok;
   for (size_t i = 0; i < lines.size(); ++i) {
     if (IsBlankOrComment(lines[i])) continue;
     const size_t line_no = i + 1;
-    const std::vector<std::string> tok = SplitWhitespace(lines[i]);
+    SplitWhitespace(lines[i], &tok);
     if (tok.size() != 10) {
       return LineError(kFile, line_no,
                        "expected IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME (10 fields), found " +
@@ -491,10 +491,11 @@ Expected<std::map<uint32_t, Image>> ParseImagesText(const std::string& text) {
     img.name = tok[9];
     // As in COLMAP, the line after an image line is its POINTS2D line, even when empty.
     if (i + 1 >= lines.size()) {
-      return LineError(kFile, line_no, "image " + tok[0] + " has no POINTS2D line");
+      return LineError(kFile, line_no, "image " + std::string(tok[0]) + " has no POINTS2D line");
     }
     ++i;
-    const std::vector<std::string> pts = SplitWhitespace(lines[i]);
+    std::vector<std::string_view> pts;
+    SplitWhitespace(lines[i], &pts);
     if (pts.size() % 3 != 0) {
       return LineError(kFile, i + 1, "POINTS2D needs triples (X Y POINT3D_ID)");
     }
@@ -508,7 +509,7 @@ Expected<std::map<uint32_t, Image>> ParseImagesText(const std::string& text) {
     }
     const uint32_t id = img.image_id;
     if (!images.emplace(id, std::move(img)).second) {
-      return LineError(kFile, line_no, "duplicate IMAGE_ID " + tok[0]);
+      return LineError(kFile, line_no, "duplicate IMAGE_ID " + std::string(tok[0]));
     }
   }
   return images;
@@ -517,11 +518,12 @@ Expected<std::map<uint32_t, Image>> ParseImagesText(const std::string& text) {
 Expected<std::map<int64_t, Point3D>> ParsePoints3DText(const std::string& text) {
   constexpr const char* kFile = "points3D.txt";
   std::map<int64_t, Point3D> points;
-  const std::vector<std::string> lines = SplitLines(text);
+  const std::vector<std::string_view> lines = SplitLines(text);
+  std::vector<std::string_view> tok;
   for (size_t i = 0; i < lines.size(); ++i) {
     if (IsBlankOrComment(lines[i])) continue;
     const size_t line_no = i + 1;
-    const std::vector<std::string> tok = SplitWhitespace(lines[i]);
+    SplitWhitespace(lines[i], &tok);
     if (tok.size() < 8 || (tok.size() - 8) % 2 != 0) {
       return LineError(kFile, line_no,
                        "expected POINT3D_ID X Y Z R G B ERROR TRACK[] (pairs), found " +
@@ -546,7 +548,7 @@ Expected<std::map<int64_t, Point3D>> ParsePoints3DText(const std::string& text) 
     }
     const int64_t id = pt.point3d_id;
     if (!points.emplace(id, std::move(pt)).second) {
-      return LineError(kFile, line_no, "duplicate POINT3D_ID " + tok[0]);
+      return LineError(kFile, line_no, "duplicate POINT3D_ID " + std::string(tok[0]));
     }
   }
   return points;
@@ -586,7 +588,7 @@ std::string SerializeImagesText(const std::map<uint32_t, Image>& images) {
   AppendDouble(&out, images.empty() ? 0.0 : static_cast<double>(num_obs) / images.size());
   out += '\n';
   for (const auto& [id, img] : images) {
-    out += std::to_string(img.image_id);
+    AppendInt(&out, img.image_id);
     for (double q : img.qvec) {
       out += ' ';
       AppendDouble(&out, q);
@@ -603,7 +605,8 @@ std::string SerializeImagesText(const std::map<uint32_t, Image>& images) {
       AppendDouble(&out, p.x);
       out += ' ';
       AppendDouble(&out, p.y);
-      out += ' ' + std::to_string(p.point3d_id);
+      out += ' ';
+      AppendInt(&out, p.point3d_id);
     }
     out += '\n';
   }
@@ -620,16 +623,22 @@ std::string SerializePoints3DText(const std::map<int64_t, Point3D>& points3d) {
   AppendDouble(&out, points3d.empty() ? 0.0 : static_cast<double>(track_sum) / points3d.size());
   out += '\n';
   for (const auto& [id, pt] : points3d) {
-    out += std::to_string(pt.point3d_id);
+    AppendInt(&out, pt.point3d_id);
     for (double c : pt.xyz) {
       out += ' ';
       AppendDouble(&out, c);
     }
-    for (uint8_t c : pt.rgb) out += ' ' + std::to_string(c);
+    for (uint8_t c : pt.rgb) {
+      out += ' ';
+      AppendInt(&out, static_cast<unsigned>(c));
+    }
     out += ' ';
     AppendDouble(&out, pt.error);
     for (const TrackElement& e : pt.track) {
-      out += ' ' + std::to_string(e.image_id) + ' ' + std::to_string(e.point2d_idx);
+      out += ' ';
+      AppendInt(&out, e.image_id);
+      out += ' ';
+      AppendInt(&out, e.point2d_idx);
     }
     out += '\n';
   }
@@ -657,7 +666,8 @@ Status ValidateReconstruction(const Reconstruction& rec) {
     }
   }
   // Observations per point, to compare with the track lengths.
-  std::map<int64_t, size_t> observations;
+  std::unordered_map<int64_t, size_t> observations;
+  observations.reserve(rec.points3d.size());
   for (const auto& [id, img] : rec.images) {
     if (id != img.image_id) {
       return Status::Corruption("image map key " + std::to_string(id) + " != image_id " +

@@ -165,8 +165,9 @@ Status WriteBinaryModel(const Reconstruction& rec, const std::string& dir);
 Expected<Reconstruction> ReadTextModel(const std::string& dir);
 
 // Writes cameras.txt, images.txt and points3D.txt into `dir` (created if missing), atomically per
-// file, in COLMAP 3.8's text format with 17 significant digits (doubles round-trip exactly).
-// InvalidArgument if `rec` fails validation or an image name contains whitespace.
+// file, in COLMAP 3.8's text format with the shortest decimal that reads back to the same double
+// (round-trips exactly). InvalidArgument if `rec` fails validation or an image name contains
+// whitespace.
 Status WriteTextModel(const Reconstruction& rec, const std::string& dir);
 
 // In-memory parsers of the binary files (`data` may be null when `size` is 0). They accept exactly

@@ -9,4 +9,8 @@ if(NOT HELIMAP_ROVER_ONLY)
   helimap_add_test(colmap_io database_colmap SRCS database_colmap_test.cc DEPS helimap_colmap_db
     TIMEOUT 300)
 endif()
-helimap_add_fuzzer(fuzz_colmap_model SRCS fuzz_colmap_model.cc DEPS helimap_colmap_model)
+# model.cc is compiled into the fuzzer itself so that it gets libFuzzer's coverage
+# instrumentation (helimap_add_fuzzer only instruments the fuzzer's own sources).
+helimap_add_fuzzer(fuzz_colmap_model
+  SRCS fuzz_colmap_model.cc ${PROJECT_SOURCE_DIR}/colmap_io/model.cc
+  DEPS helimap_base)
