@@ -66,30 +66,6 @@ Status OpenVerifyAndTouch(const std::string& bytes) {
   return r->VerifyAll();
 }
 
-// Recomputes every checksum (sections, table, header) so that a mutation passes the checksums and
-// must be caught, if at all, by the structural checks.
-void Reseal(std::string* bytes) {
-  if (bytes->size() < sizeof(format::FileHeader)) return;
-  format::FileHeader h;
-  std::memcpy(&h, bytes->data(), sizeof(h));
-  const uint64_t table_bytes = uint64_t{h.num_sections} * sizeof(format::SectionEntry);
-  if (h.num_sections <= format::kMaxSections && h.section_table_offset <= bytes->size() &&
-      table_bytes <= bytes->size() - h.section_table_offset) {
-    auto* entries = reinterpret_cast<format::SectionEntry*>(&(*bytes)[h.section_table_offset]);
-    for (uint32_t i = 0; i < h.num_sections; ++i) {
-      format::SectionEntry e;
-      std::memcpy(&e, &entries[i], sizeof(e));
-      if (e.offset <= bytes->size() && e.size <= bytes->size() - e.offset) {
-        e.checksum = Xxh3_64(bytes->data() + e.offset, e.size);
-        std::memcpy(&entries[i], &e, sizeof(e));
-      }
-    }
-    h.section_table_checksum = Xxh3_64(bytes->data() + h.section_table_offset, table_bytes);
-  }
-  h.header_checksum = Xxh3_64(&h, offsetof(format::FileHeader, header_checksum));
-  std::memcpy(bytes->data(), &h, sizeof(h));
-}
-
 TEST(FeaturedbCorruption, IntactPackageVerifies) {
   EXPECT_TRUE(OpenVerifyAndTouch(SmallPackage()).ok());
 }
@@ -170,7 +146,7 @@ TEST(FeaturedbCorruption, ResealedMutationsNeverCrash) {
       std::string bad = good;
       bad[i] = static_cast<char>(trial == 0 ? 0xff : rng());
       if (bad[i] == good[i]) continue;
-      Reseal(&bad);
+      testing::Reseal(&bad);
       ++total;
       if (!OpenVerifyAndTouch(bad).ok()) ++rejected;
     }
@@ -190,7 +166,7 @@ TEST(FeaturedbCorruption, ResealedRecordFieldsAreRangeChecked) {
       for (uint64_t value : {~uint64_t{0}, uint64_t{1} << 40, uint64_t{0x7fffffff}}) {
         std::string bad = good;
         std::memcpy(&bad[info.offset + at], &value, 8);
-        Reseal(&bad);
+        testing::Reseal(&bad);
         (void)OpenVerifyAndTouch(bad);  // Must return, never crash or read out of bounds.
       }
     }

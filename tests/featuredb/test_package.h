@@ -3,8 +3,12 @@
 
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <random>
+#include <string>
 
+#include "base/checksum.h"
+#include "featuredb/format.h"
 #include "featuredb/map_data.h"
 
 namespace helimap {
@@ -118,6 +122,30 @@ inline MapPackage MakeTestPackage(int num_images = 3, int keypoints_per_image = 
   e.heights_m[5] = std::nanf("");
   p.elevation = e;
   return p;
+}
+
+// Recomputes every checksum (sections, table, header) so that a mutation passes the checksums and
+// must be caught, if at all, by the structural checks.
+inline void Reseal(std::string* bytes) {
+  if (bytes->size() < sizeof(format::FileHeader)) return;
+  format::FileHeader h;
+  std::memcpy(&h, bytes->data(), sizeof(h));
+  const uint64_t table_bytes = uint64_t{h.num_sections} * sizeof(format::SectionEntry);
+  if (h.num_sections <= format::kMaxSections && h.section_table_offset <= bytes->size() &&
+      table_bytes <= bytes->size() - h.section_table_offset) {
+    auto* entries = reinterpret_cast<format::SectionEntry*>(&(*bytes)[h.section_table_offset]);
+    for (uint32_t i = 0; i < h.num_sections; ++i) {
+      format::SectionEntry e;
+      std::memcpy(&e, &entries[i], sizeof(e));
+      if (e.offset <= bytes->size() && e.size <= bytes->size() - e.offset) {
+        e.checksum = Xxh3_64(bytes->data() + e.offset, e.size);
+        std::memcpy(&entries[i], &e, sizeof(e));
+      }
+    }
+    h.section_table_checksum = Xxh3_64(bytes->data() + h.section_table_offset, table_bytes);
+  }
+  h.header_checksum = Xxh3_64(&h, offsetof(format::FileHeader, header_checksum));
+  std::memcpy(bytes->data(), &h, sizeof(h));
 }
 
 }  // namespace testing
