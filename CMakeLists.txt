@@ -2,7 +2,8 @@ cmake_minimum_required(VERSION 3.22)
 project(helimap VERSION 0.1.0 LANGUAGES C CXX)
 
 # helimap: aerial images -> copter-generated map (CGM) package -> rover localization.
-# Layering (one way): base <- featuredb <- features <- {mapbuilder, tiler, localizer} <- CLIs.
+# Layering (one way): base <- colmap_io/featuredb <- features <- geomatch <- {localizer, mapbuilder,
+# tiler} <- CLIs.
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -57,7 +58,7 @@ endif()
 # HELIMAP_COMPONENTS_FILTER (a ;-list) restricts the build to some components, e.g. to work on one
 # while another does not build; empty means all.
 set(HELIMAP_COMPONENTS_FILTER "" CACHE STRING "Only build these components (;-separated); empty = all")
-set(HELIMAP_ROVER_COMPONENTS base colmap_io featuredb features localizer)
+set(HELIMAP_ROVER_COMPONENTS base colmap_io featuredb features geomatch localizer)
 set(HELIMAP_GROUND_COMPONENTS sim mapbuilder tiler)
 set(HELIMAP_COMPONENTS ${HELIMAP_ROVER_COMPONENTS})
 if(NOT HELIMAP_ROVER_ONLY)

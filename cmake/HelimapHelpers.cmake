@@ -10,6 +10,16 @@ if(HELIMAP_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
+# With HELIMAP_FUZZ every library is instrumented for coverage (fuzzer-no-link) and sanitized, so
+# that a fuzz target sees the edges of the parsers it links, not only of its own source file.
+if(HELIMAP_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "HELIMAP_FUZZ=ON needs clang: CC=clang CXX=clang++ cmake ...")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
 function(_helimap_common target)
   target_compile_options(${target} PRIVATE ${HELIMAP_WARNINGS})
 endfunction()
