@@ -7,6 +7,17 @@ set(_localizer_srcs
   particle_filter.cc
   pnp.cc
 )
+if(TARGET helimap_featuredb AND TARGET helimap_features)
+  list(APPEND _localizer_srcs localizer.cc)
+endif()
 set(_localizer_deps helimap_base opencv_core opencv_imgproc opencv_features2d opencv_flann
   opencv_calib3d Eigen3::Eigen)
 helimap_add_library(helimap_localizer SRCS ${_localizer_srcs} DEPS ${_localizer_deps})
+if(TARGET helimap_featuredb AND TARGET helimap_features)
+  target_link_libraries(helimap_localizer PUBLIC helimap_featuredb helimap_features)
+  # File readers for the CLI and the example (cameras.json, mount.json, odometry.csv): JSON and image
+  # decoding stay out of the rover library itself.
+  helimap_add_library(helimap_localizer_io SRCS io.cc DEPS helimap_localizer opencv_imgcodecs
+    nlohmann_json::nlohmann_json)
+  helimap_add_executable(localizer SRCS localizer_main.cc DEPS helimap_localizer_io)
+endif()

@@ -8,3 +8,6 @@ helimap_add_test(localizer particle_filter SRCS particle_filter_test.cc DEPS hel
 helimap_add_test(localizer image_similarity SRCS image_similarity_test.cc DEPS helimap_localizer
   TIMEOUT 60)
 helimap_add_test(localizer geometry SRCS geometry_test.cc DEPS helimap_localizer TIMEOUT 60)
+if(TARGET helimap_localizer_io)
+  helimap_add_test(localizer localizer SRCS localizer_test.cc DEPS helimap_localizer TIMEOUT 120)
+endif()

@@ -1,0 +1,480 @@
+#include "localizer/localizer.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <map>
+#include <mutex>
+
+#include "base/logging.h"
+#include "featuredb/package_reader.h"
+#include "features/feature_config.h"
+#include "features/feature_extractor.h"
+
+namespace helimap {
+namespace localizer {
+namespace {
+
+double MsSince(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+RigidTransform FromQt(const double q[4], const double t[3]) {
+  RigidTransform r;
+  r.rotation = Eigen::Quaterniond(q[0], q[1], q[2], q[3]).normalized().toRotationMatrix();
+  r.translation = Eigen::Vector3d(t[0], t[1], t[2]);
+  return r;
+}
+
+// Where the ray of pixel `px` (OpenCV convention) of a camera meets the plane z = ground_z.
+bool RayToGround(const CameraIntrinsics& camera, const RigidTransform& cam_from_world,
+                 const cv::Point2d& px, double ground_z, Eigen::Vector2d* out) {
+  const Eigen::Vector3d ray_cam((px.x - camera.cx) / camera.fx, (px.y - camera.cy) / camera.fy,
+                                1.0);
+  const Eigen::Vector3d ray = cam_from_world.rotation.transpose() * ray_cam;
+  const Eigen::Vector3d c = cam_from_world.Inverse().translation;
+  if (std::abs(ray.z()) < 1e-9) return false;
+  const double s = (ground_z - c.z()) / ray.z();
+  if (s <= 0.0) return false;
+  *out = (c + s * ray).head<2>();
+  return true;
+}
+
+}  // namespace
+
+Status LocalizerOptions::Check() const {
+  HELIMAP_RETURN_IF_ERROR(matcher.Check());
+  HELIMAP_RETURN_IF_ERROR(similarity.Check());
+  HELIMAP_RETURN_IF_ERROR(pnp.Check());
+  HELIMAP_RETURN_IF_ERROR(mount.Check());
+  if (birds_eye) HELIMAP_RETURN_IF_ERROR(birds_eye_options.Check());
+  if (max_candidates < 1) return Status::InvalidArgument("LocalizerOptions.max_candidates >= 1");
+  if (!(look_max_range_m > 0.0)) {
+    return Status::InvalidArgument("LocalizerOptions.look_max_range_m must be > 0");
+  }
+  return Status::Ok();
+}
+
+Status ObservationModelOptions::Check() const {
+  if (!(sigma_m > 0.0)) return Status::InvalidArgument("ObservationModelOptions.sigma_m > 0");
+  if (!(floor >= 0.0)) return Status::InvalidArgument("ObservationModelOptions.floor >= 0");
+  if (!(pnp_weight >= 0.0))
+    return Status::InvalidArgument("ObservationModelOptions.pnp_weight >= 0");
+  if (!(pnp_min_sigma_m > 0.0) || !(pnp_min_sigma_rad > 0.0)) {
+    return Status::InvalidArgument("ObservationModelOptions.pnp_min_sigma_* must be > 0");
+  }
+  return Status::Ok();
+}
+
+struct MapImageInfo {
+  uint32_t image_id = 0;
+  size_t index = 0;
+  std::string name;
+  RigidTransform cam_from_map;
+  CameraIntrinsics camera;
+};
+
+struct TileSearch {
+  bool ready = false;
+  Status status;
+  std::vector<uint32_t> landmark_indices;
+  cv::Mat descriptors;
+  std::optional<features::Matcher> matcher;
+};
+
+struct Localizer::Impl {
+  LocalizerOptions options;
+  featuredb::PackageReader reader;
+  features::FeatureExtractor::Options extractor_options;
+  features::DescriptorType descriptor_type = features::DescriptorType::kFloat32;
+  std::unique_ptr<features::FeatureExtractor> extractor;
+  std::vector<MapImageInfo> images;
+  std::map<uint32_t, size_t> image_by_id;
+  featuredb::Span<featuredb::format::LandmarkRecord> landmarks;
+  featuredb::DescriptorRows landmark_descriptors;
+  std::optional<featuredb::ElevationModel> elevation;
+  double median_ground_z = 0.0;
+  mutable std::mutex mutex;
+  mutable std::vector<TileSearch> tiles;
+
+  Status PrepareTile(size_t t) const {
+    TileSearch& ts = tiles[t];
+    if (ts.ready) return ts.status;
+    ts.ready = true;
+    auto view = reader.Tile(t);
+    if (!view.ok()) return ts.status = view.status();
+    ts.landmark_indices.assign(view->landmark_indices.begin(), view->landmark_indices.end());
+    const int type = features::DescriptorMatType(descriptor_type);
+    const size_t row_bytes = landmark_descriptors.row_bytes;
+    const int cols = static_cast<int>(type == CV_32F ? row_bytes / 4 : row_bytes);
+    ts.descriptors.create(static_cast<int>(ts.landmark_indices.size()), cols, type);
+    for (size_t i = 0; i < ts.landmark_indices.size(); ++i) {
+      std::memcpy(ts.descriptors.ptr(static_cast<int>(i)),
+                  landmark_descriptors.Row(ts.landmark_indices[i]), row_bytes);
+    }
+    if (ts.landmark_indices.empty()) return ts.status = Status::Ok();
+    if (!view->index_kind.empty() && !view->index_blob.empty()) {
+      features::MatcherOptions mo = options.matcher;
+      auto algo = features::MatchAlgorithmFromName(std::string(view->index_kind));
+      if (algo.ok()) {
+        mo.algorithm = *algo;
+        auto m = features::Matcher::Load(view->index_blob.data(), view->index_blob.size(),
+                                         ts.descriptors, descriptor_type, mo);
+        if (m.ok()) {
+          ts.matcher = std::move(m).value();
+          return ts.status = Status::Ok();
+        }
+        HLOG(WARNING) << reader.path() << ": tile " << t << ": index blob unusable ("
+                      << m.status().ToString() << "), rebuilding";
+      }
+    }
+    auto m = features::Matcher::Build(ts.descriptors, descriptor_type, options.matcher);
+    if (!m.ok()) return ts.status = m.status().WithContext(reader.path() + ": tile index");
+    ts.matcher = std::move(m).value();
+    return ts.status = Status::Ok();
+  }
+
+  double GroundZ(double x, double y) const {
+    if (elevation && elevation->num_cols > 0 && elevation->num_rows > 0) {
+      const double c = (x - elevation->origin_x_m) / elevation->cell_size_m;
+      const double r = (y - elevation->origin_y_m) / elevation->cell_size_m;
+      const long ci = std::clamp<long>(std::lround(c), 0, elevation->num_cols - 1);
+      const long ri = std::clamp<long>(std::lround(r), 0, elevation->num_rows - 1);
+      const float z = elevation->heights_m[ri * elevation->num_cols + ci];
+      if (std::isfinite(z)) return z;
+    }
+    return median_ground_z;
+  }
+};
+
+Localizer::Localizer(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+Localizer::Localizer(Localizer&&) noexcept = default;
+Localizer& Localizer::operator=(Localizer&&) noexcept = default;
+Localizer::~Localizer() = default;
+
+Expected<Localizer> Localizer::Open(const std::string& package_path,
+                                    const LocalizerOptions& options) {
+  HELIMAP_RETURN_IF_ERROR(options.Check());
+  auto impl = std::make_unique<Impl>();
+  impl->options = options;
+  HELIMAP_ASSIGN_OR_RETURN(impl->reader, featuredb::PackageReader::Open(package_path));
+  const featuredb::PackageReader& reader = impl->reader;
+  auto eo = features::FromFeatureConfig(reader.feature_config());
+  if (!eo.ok()) return eo.status().WithContext(package_path + ": feature configuration");
+  impl->extractor_options = *eo;
+  impl->descriptor_type =
+      features::FromPackageDescriptorType(reader.feature_config().descriptor_type);
+  impl->extractor = std::make_unique<features::FeatureExtractor>(impl->extractor_options);
+  std::map<uint32_t, CameraIntrinsics> cameras;
+  for (const featuredb::Camera& c : reader.cameras()) {
+    auto ci =
+        CameraIntrinsics::FromColmap(featuredb::CameraModelName(c.model), static_cast<int>(c.width),
+                                     static_cast<int>(c.height), c.params);
+    if (!ci.ok()) {
+      return ci.status().WithContext(package_path + ": camera " + std::to_string(c.camera_id));
+    }
+    cameras[c.camera_id] = *ci;
+  }
+  for (size_t i = 0; i < reader.num_images(); ++i) {
+    HELIMAP_ASSIGN_OR_RETURN(featuredb::ImageView v, reader.Image(i));
+    MapImageInfo info;
+    info.image_id = v.record->image_id;
+    info.index = i;
+    info.name = std::string(v.name);
+    info.cam_from_map = FromQt(v.record->cam_from_map_q, v.record->cam_from_map_t);
+    const auto cam = cameras.find(v.record->camera_id);
+    if (cam == cameras.end()) {
+      return Status::Corruption(package_path + ": image " + info.name + " references camera " +
+                                std::to_string(v.record->camera_id) + " that does not exist");
+    }
+    info.camera = cam->second;
+    impl->image_by_id[info.image_id] = impl->images.size();
+    impl->images.push_back(std::move(info));
+  }
+  HELIMAP_ASSIGN_OR_RETURN(impl->landmarks, reader.Landmarks());
+  HELIMAP_ASSIGN_OR_RETURN(impl->landmark_descriptors, reader.LandmarkDescriptors());
+  if (impl->landmarks.empty()) {
+    return Status::FailedPrecondition(package_path + ": the package has no landmarks to match");
+  }
+  if (reader.has_elevation()) {
+    HELIMAP_ASSIGN_OR_RETURN(auto dem, reader.Elevation());
+    impl->elevation = std::move(dem);
+  }
+  std::vector<double> zs;
+  zs.reserve(impl->landmarks.size());
+  for (const auto& l : impl->landmarks) zs.push_back(l.position[2]);
+  std::nth_element(zs.begin(), zs.begin() + zs.size() / 2, zs.end());
+  impl->median_ground_z = zs[zs.size() / 2];
+  impl->tiles.resize(reader.num_tiles());
+  HLOG(DEBUG) << package_path << ": " << impl->images.size() << " images, "
+              << impl->landmarks.size() << " landmarks, " << impl->tiles.size() << " tiles";
+  return Localizer(std::move(impl));
+}
+
+const LocalizerOptions& Localizer::options() const { return impl_->options; }
+
+MapBounds Localizer::bounds() const {
+  const featuredb::Extent& e = impl_->reader.extent();
+  MapBounds b{e.min_m[0], e.min_m[1], e.max_m[0], e.max_m[1]};
+  if (b.Width() <= 0.0) b.max_x_m = b.min_x_m + 1.0;
+  if (b.Height() <= 0.0) b.max_y_m = b.min_y_m + 1.0;
+  return b;
+}
+
+double Localizer::GroundHeight(double x_m, double y_m) const { return impl_->GroundZ(x_m, y_m); }
+
+std::vector<Eigen::Vector3d> Localizer::LandmarkPositions() const {
+  std::vector<Eigen::Vector3d> out;
+  for (const auto& l : impl_->landmarks)
+    out.emplace_back(l.position[0], l.position[1], l.position[2]);
+  return out;
+}
+
+Expected<LocalizationResult> Localizer::LocalizeImage(const cv::Mat& image,
+                                                      const CameraIntrinsics& camera,
+                                                      const PriorRegion* prior) const {
+  const auto t_start = std::chrono::steady_clock::now();
+  const Impl& m = *impl_;
+  const LocalizerOptions& o = m.options;
+  if (image.empty()) return Status::InvalidArgument("LocalizeImage: empty image");
+  HELIMAP_RETURN_IF_ERROR(camera.Check());
+  if (image.cols != camera.width || image.rows != camera.height) {
+    return Status::InvalidArgument(
+        "LocalizeImage: image is " + std::to_string(image.cols) + "x" + std::to_string(image.rows) +
+        " but the camera is " + std::to_string(camera.width) + "x" + std::to_string(camera.height));
+  }
+  LocalizationResult result;
+
+  // Step 2: the query features, on the bird's-eye view when asked. `to_image` maps a query pixel
+  // back to an (undistorted, then) rover image pixel for PnP.
+  cv::Mat query = image;
+  CameraIntrinsics pnp_camera = camera;
+  std::optional<BirdsEyeView> bev;
+  if (o.birds_eye) {
+    HELIMAP_ASSIGN_OR_RETURN(BirdsEyeView v,
+                             ComputeBirdsEyeView(camera, o.mount, o.birds_eye_options));
+    HELIMAP_ASSIGN_OR_RETURN(query, WarpToBirdsEye(image, camera, v));
+    pnp_camera.distortion = {0, 0, 0, 0};
+    bev = v;
+  }
+  auto t0 = std::chrono::steady_clock::now();
+  HELIMAP_ASSIGN_OR_RETURN(features::ImageFeatures qf, m.extractor->Extract(query));
+  result.timings.extract_ms = MsSince(t0);
+  result.num_query_features = static_cast<int>(qf.keypoints.size());
+  if (qf.keypoints.empty()) {
+    result.message = "no features in the query image";
+    result.timings.total_ms = MsSince(t_start);
+    return result;
+  }
+
+  // Steps 1 and 3: tiles, nearest neighbours, ratio test; per query keep the closest landmark.
+  t0 = std::chrono::steady_clock::now();
+  const featuredb::TileGrid& grid = m.reader.tile_grid();
+  std::vector<std::pair<float, uint32_t>> best(qf.keypoints.size(), {INFINITY, 0});
+  {
+    std::lock_guard<std::mutex> lock(m.mutex);
+    for (size_t t = 0; t < m.tiles.size(); ++t) {
+      if (prior != nullptr && grid.num_cols > 0) {
+        auto view = m.reader.Tile(t);
+        if (!view.ok()) return view.status();
+        const double x0 = grid.origin_x_m + view->col * grid.tile_size_x_m;
+        const double y0 = grid.origin_y_m + view->row * grid.tile_size_y_m;
+        const double dx = std::max({x0 - prior->x_m, 0.0, prior->x_m - (x0 + grid.tile_size_x_m)});
+        const double dy = std::max({y0 - prior->y_m, 0.0, prior->y_m - (y0 + grid.tile_size_y_m)});
+        if (std::hypot(dx, dy) > prior->radius_m) continue;
+      }
+      HELIMAP_RETURN_IF_ERROR(m.PrepareTile(t));
+      const TileSearch& ts = m.tiles[t];
+      if (!ts.matcher) continue;
+      ++result.num_tiles_searched;
+      HELIMAP_ASSIGN_OR_RETURN(std::vector<cv::DMatch> matches, ts.matcher->Match(qf.descriptors));
+      for (const cv::DMatch& d : matches) {
+        if (d.distance < best[d.queryIdx].first) {
+          best[d.queryIdx] = {d.distance, ts.landmark_indices[d.trainIdx]};
+        }
+      }
+    }
+  }
+  // Step 4: expand matched landmarks to their observations in map images.
+  std::vector<Correspondence> corr;
+  std::vector<int> matched_queries;
+  std::map<size_t, featuredb::ImageView> views;
+  for (size_t q = 0; q < best.size(); ++q) {
+    if (!std::isfinite(best[q].first)) continue;
+    matched_queries.push_back(static_cast<int>(q));
+    const uint32_t li = best[q].second;
+    HELIMAP_ASSIGN_OR_RETURN(auto track, m.reader.LandmarkTrack(li));
+    for (const featuredb::TrackElement& te : track) {
+      const auto it = m.image_by_id.find(te.image_id);
+      if (it == m.image_by_id.end()) continue;
+      auto vit = views.find(it->second);
+      if (vit == views.end()) {
+        HELIMAP_ASSIGN_OR_RETURN(featuredb::ImageView v,
+                                 m.reader.Image(m.images[it->second].index));
+        vit = views.emplace(it->second, v).first;
+      }
+      if (te.keypoint_index >= vit->second.keypoints.size()) continue;
+      const featuredb::Keypoint& kp = vit->second.keypoints[te.keypoint_index];
+      Correspondence c;
+      c.query_px = qf.keypoints[q].pt;
+      c.map_px = cv::Point2f(kp.x - 0.5f, kp.y - 0.5f);  // File -> in-memory pixel convention.
+      c.map_image_id = te.image_id;
+      c.landmark_id = li;
+      c.query_index = static_cast<int>(q);
+      corr.push_back(c);
+    }
+  }
+  result.num_matches = static_cast<int>(matched_queries.size());
+  result.timings.match_ms = MsSince(t0);
+
+  // Steps 5-7.
+  t0 = std::chrono::steady_clock::now();
+  const SimilarityResult sim = ImageSimilarityScorer(o.similarity).Score(corr);
+  // The query pixel of the look point, to carry through each image's transform.
+  const Eigen::Vector2d look = LookPointInBody(camera, o.mount, o.look_max_range_m);
+  cv::Point2d look_px;
+  if (bev) {
+    look_px = bev->PixelOfGround(look.x(), look.y());
+  } else {
+    const cv::Vec3d p = ImageFromGround(camera, o.mount) * cv::Vec3d(look.x(), look.y(), 1.0);
+    look_px = cv::Point2d(p[0] / p[2], p[1] / p[2]);
+  }
+  for (const ImageScore& s : sim.images) {
+    if (s.weak || static_cast<int>(result.candidates.size()) >= o.max_candidates) continue;
+    const MapImageInfo& info = m.images[m.image_by_id.at(s.map_image_id)];
+    CandidateLocation c;
+    c.image_id = s.map_image_id;
+    c.image_name = info.name;
+    c.probability = s.probability;
+    c.num_inliers = s.num_inliers;
+    c.hausdorff_avg_px = s.hausdorff_avg_px;
+    c.camera_center_m = info.cam_from_map.Inverse().translation;
+    const double gz = m.GroundZ(c.camera_center_m.x(), c.camera_center_m.y());
+    if (!RayToGround(info.camera, info.cam_from_map, {info.camera.cx, info.camera.cy}, gz,
+                     &c.footprint_center_m)) {
+      c.footprint_center_m = c.camera_center_m.head<2>();
+    }
+    c.observed_look_point_m = c.footprint_center_m;
+    const cv::Matx33d map_from_query = s.query_from_map.inv();
+    const cv::Vec3d mp = map_from_query * cv::Vec3d(look_px.x, look_px.y, 1.0);
+    Eigen::Vector2d g;
+    if (std::abs(mp[2]) > 1e-12 &&
+        RayToGround(info.camera, info.cam_from_map, {mp[0] / mp[2], mp[1] / mp[2]}, gz, &g)) {
+      c.observed_look_point_m = g;
+    }
+    result.candidates.push_back(c);
+  }
+  result.localized = sim.localized();
+  if (!result.localized) {
+    result.message = corr.empty() ? "no query feature matched a landmark"
+                                  : "no map image passed weak-match rejection (" +
+                                        std::to_string(sim.images.size()) + " candidates)";
+  }
+  result.timings.score_ms = MsSince(t0);
+
+  // Step 8.
+  t0 = std::chrono::steady_clock::now();
+  // PnP runs on the matches that survived some strong image's RANSAC: the 2-D check has already
+  // removed most of the wrong data associations that repetitive terrain produces.
+  std::vector<int> pnp_queries;
+  {
+    std::vector<char> keep(qf.keypoints.size(), 0);
+    for (const ImageScore& s : sim.images) {
+      if (s.weak) continue;
+      for (int i : s.inlier_indices) keep[corr[i].query_index] = 1;
+    }
+    for (int q : matched_queries) {
+      if (keep[q]) pnp_queries.push_back(q);
+    }
+  }
+  if (o.estimate_pose && static_cast<int>(pnp_queries.size()) >= o.pnp.min_inliers) {
+    std::vector<Eigen::Vector3d> pts;
+    std::vector<cv::Point2f> px;
+    for (int q : pnp_queries) {
+      const auto& l = m.landmarks[best[q].second];
+      pts.emplace_back(l.position[0], l.position[1], l.position[2]);
+      cv::Point2f p = qf.keypoints[q].pt;
+      if (bev) {
+        const cv::Vec3d ip = bev->image_from_bev * cv::Vec3d(p.x, p.y, 1.0);
+        p = cv::Point2f(static_cast<float>(ip[0] / ip[2]), static_cast<float>(ip[1] / ip[2]));
+      }
+      px.push_back(p);
+    }
+    HELIMAP_ASSIGN_OR_RETURN(PnpResult pnp, EstimatePosePnp(pts, px, pnp_camera, o.pnp));
+    if (!pnp.success) {
+      HLOG(DEBUG) << "no PnP pose: " << pnp.message;
+    }
+    if (pnp.success) {
+      Pose2 pose;
+      RoverPoseWithCovariance(pnp.cam_from_world, pnp.covariance, o.mount, &pose,
+                              &result.rover_pose_covariance);
+      result.rover_pose = pose;
+      result.pnp = std::move(pnp);
+    }
+  }
+  result.timings.pnp_ms = MsSince(t0);
+  result.timings.total_ms = MsSince(t_start);
+  return result;
+}
+
+LikelihoodFunction MakeLikelihood(const LocalizationResult& result,
+                                  const Eigen::Vector2d& look_point_in_body,
+                                  const ObservationModelOptions& options) {
+  struct Term {
+    double x, y, p;
+  };
+  std::vector<Term> terms;
+  for (const CandidateLocation& c : result.candidates) {
+    terms.push_back({c.observed_look_point_m.x(), c.observed_look_point_m.y(), c.probability});
+  }
+  const double inv2s2 = 0.5 / (options.sigma_m * options.sigma_m);
+  const double floor = options.floor;
+  const double lx = look_point_in_body.x(), ly = look_point_in_body.y();
+  const bool has_pnp = result.rover_pose.has_value() && options.pnp_weight > 0.0;
+  Pose2 pnp_pose;
+  Eigen::Matrix3d info = Eigen::Matrix3d::Zero();
+  if (has_pnp) {
+    pnp_pose = *result.rover_pose;
+    Eigen::Matrix3d cov = result.rover_pose_covariance;
+    cov(0, 0) += options.pnp_min_sigma_m * options.pnp_min_sigma_m;
+    cov(1, 1) += options.pnp_min_sigma_m * options.pnp_min_sigma_m;
+    cov(2, 2) += options.pnp_min_sigma_rad * options.pnp_min_sigma_rad;
+    info = cov.inverse();
+  }
+  const double pnp_weight = options.pnp_weight;
+  return [=](const Pose2& x) {
+    const double c = std::cos(x.heading_rad), s = std::sin(x.heading_rad);
+    const double ax = x.x_m + c * lx - s * ly;
+    const double ay = x.y_m + s * lx + c * ly;
+    double l = floor;
+    for (const Term& t : terms) {
+      const double d2 = (ax - t.x) * (ax - t.x) + (ay - t.y) * (ay - t.y);
+      l += t.p * std::exp(-d2 * inv2s2);
+    }
+    if (has_pnp) {
+      const Eigen::Vector3d d(x.x_m - pnp_pose.x_m, x.y_m - pnp_pose.y_m,
+                              WrapAngle(x.heading_rad - pnp_pose.heading_rad));
+      l += pnp_weight * std::exp(-0.5 * d.dot(info * d));
+    }
+    return l;
+  };
+}
+
+std::vector<PoseHypothesis> MakeHypotheses(const LocalizationResult& result,
+                                           const ObservationModelOptions& options) {
+  std::vector<PoseHypothesis> out;
+  if (result.rover_pose) {
+    PoseHypothesis h;
+    h.mean = *result.rover_pose;
+    h.covariance = result.rover_pose_covariance;
+    h.covariance(0, 0) += options.pnp_min_sigma_m * options.pnp_min_sigma_m;
+    h.covariance(1, 1) += options.pnp_min_sigma_m * options.pnp_min_sigma_m;
+    h.covariance(2, 2) += options.pnp_min_sigma_rad * options.pnp_min_sigma_rad;
+    out.push_back(h);
+  }
+  return out;
+}
+
+}  // namespace localizer
+}  // namespace helimap

@@ -1,0 +1,134 @@
+// The rover's localizer: one query image against a copter-generated map package, and the
+// observation model that turns such a result into a particle-filter likelihood.
+//
+// LocalizeImage() runs the rover paper's similarity pipeline (Sec. 3):
+//   1. select the tiles to search (all, or those meeting a prior disc);
+//   2. extract features with the configuration stored in the package (optionally on a bird's-eye
+//      warp of the oblique rover view, geometry.h);
+//   3. nearest neighbours among the tiles' landmark descriptors (prebuilt index blobs when the
+//      package has them, else an index built on first use) with Lowe's ratio test;
+//   4. expand each matched landmark to its observations (track: map image, keypoint) and group the
+//      correspondences by map image;
+//   5-7. per map image RANSAC, weak-match rejection, average Hausdorff score, p(z | x_i)
+//      (image_similarity.h);
+//   8. PnP + RANSAC against the matched landmarks' 3-D positions for a metric pose (pnp.h).
+// Nothing throws; a query that matches nothing returns localized == false with a reason.
+#pragma once
+
+#include <Eigen/Core>
+#include <memory>
+#include <opencv2/core.hpp>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "base/status.h"
+#include "features/matcher.h"
+#include "localizer/geometry.h"
+#include "localizer/image_similarity.h"
+#include "localizer/particle_filter.h"
+#include "localizer/pnp.h"
+
+namespace helimap {
+namespace localizer {
+
+struct LocalizerOptions {
+  features::MatcherOptions matcher;           // Search and ratio test (ratio 0.8 by default).
+  ImageSimilarityScorer::Options similarity;  // Per-image RANSAC and weak-match rejection.
+  PnpOptions pnp;                             // Metric pose.
+  bool estimate_pose = true;                  // Run PnP (step 8).
+  bool birds_eye = false;                     // Warp the query to a bird's-eye view first.
+  CameraMount mount;                          // Needed for the bird's-eye view and the rover pose.
+  BirdsEyeOptions birds_eye_options;          // Grid of the bird's-eye view.
+  int max_candidates = 20;                    // Strong map images reported, best first.
+  double look_max_range_m = 12.0;             // Range limit of the look point (geometry.h), metres.
+  Status Check() const;
+};
+
+// A map camera location the query resembles.
+struct CandidateLocation {
+  uint32_t image_id = 0;
+  std::string image_name;
+  double probability = 0.0;  // p(z | x_i), Eq. 3.
+  int num_inliers = 0;
+  double hausdorff_avg_px = 0.0;
+  Eigen::Vector3d camera_center_m = Eigen::Vector3d::Zero();  // Aerial camera centre, map frame.
+  // Where the aerial camera's optical axis meets the ground (z = the map's ground height there).
+  Eigen::Vector2d footprint_center_m = Eigen::Vector2d::Zero();
+  // Where the query's look point lands in the map, through this image's transform T; equals the
+  // footprint centre when the transform cannot be inverted.
+  Eigen::Vector2d observed_look_point_m = Eigen::Vector2d::Zero();
+};
+
+// Wall-clock time of each stage, milliseconds.
+struct LocalizationTimings {
+  double extract_ms = 0, match_ms = 0, score_ms = 0, pnp_ms = 0, total_ms = 0;
+};
+
+struct LocalizationResult {
+  bool localized = false;  // At least one map image passed weak-match rejection.
+  std::string message;     // Why not, when !localized.
+  int num_query_features = 0;
+  int num_matches = 0;  // Query -> landmark matches after the ratio test.
+  int num_tiles_searched = 0;
+  std::vector<CandidateLocation> candidates;  // Sorted by probability, descending.
+  std::optional<PnpResult> pnp;               // Set when a PnP pose passed its thresholds.
+  std::optional<Pose2> rover_pose;            // From the PnP pose and the mount.
+  Eigen::Matrix3d rover_pose_covariance = Eigen::Matrix3d::Zero();
+  LocalizationTimings timings;
+};
+
+// A localizer over one package. Open() maps the package and reads only its metadata and image
+// records; tiles' indices are loaded (or built) on first use. Thread-compatible: LocalizeImage()
+// may be called from one thread at a time.
+class Localizer {
+ public:
+  static Expected<Localizer> Open(const std::string& package_path, const LocalizerOptions& options);
+  Localizer(Localizer&&) noexcept;
+  Localizer& operator=(Localizer&&) noexcept;
+  ~Localizer();
+
+  // Localizes one image (grey or BGR, 8 bit) taken by `camera`; `prior` (may be null) restricts
+  // the search to tiles meeting the disc. Errors only for bad input or a corrupt package.
+  Expected<LocalizationResult> LocalizeImage(const cv::Mat& image, const CameraIntrinsics& camera,
+                                             const PriorRegion* prior) const;
+
+  // The map's ground-plane extent (landmark bounding box), for the filter.
+  MapBounds bounds() const;
+  // The ground height at (x, y): the elevation model when the package has one, else the median
+  // landmark height.
+  double GroundHeight(double x_m, double y_m) const;
+  const LocalizerOptions& options() const;
+  // Landmark positions (x, y, z), for plotting.
+  std::vector<Eigen::Vector3d> LandmarkPositions() const;
+
+ private:
+  struct Impl;
+  explicit Localizer(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+// The observation model: how likely an image observation is at a particle's pose.
+struct ObservationModelOptions {
+  double sigma_m = 2.0;             // Gaussian kernel between look points, metres.
+  double floor = 0.02;              // Likelihood where no candidate is near (robustness), >= 0.
+  double pnp_weight = 20.0;         // Weight of the PnP pose term relative to the similarity term.
+  double pnp_min_sigma_m = 0.2;     // Floors of the PnP pose uncertainty, metres ...
+  double pnp_min_sigma_rad = 0.03;  // ... and radians.
+  Status Check() const;
+};
+
+// likelihood(x) = floor + sum_i p(z | x_i) K(|look(x) - o_i|) + pnp_weight N(x; pose_pnp, Sigma),
+// where look(x) is where a rover at x looks (LookPointInBody, the ground ahead, not the rover's own
+// position), o_i the candidate's observed look point, K a Gaussian of sigma_m with peak 1 and
+// N a peak-1 Gaussian in (x, y, heading). The returned functor copies what it needs.
+LikelihoodFunction MakeLikelihood(const LocalizationResult& result,
+                                  const Eigen::Vector2d& look_point_in_body,
+                                  const ObservationModelOptions& options);
+
+// Pose suggestions for the filter (sensor resetting): the PnP pose, when there is one.
+std::vector<PoseHypothesis> MakeHypotheses(const LocalizationResult& result,
+                                           const ObservationModelOptions& options);
+
+}  // namespace localizer
+}  // namespace helimap
