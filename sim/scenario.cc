@@ -229,9 +229,9 @@ Expected<std::vector<RoverStep>> PlanTraverse(const RoverOptions& o, const Terra
       if (nxp < o.x0_m + margin || nxp > o.x1_m - margin || nyp < o.y0_m + margin ||
           nyp > o.y1_m - margin) {
         const double to_centre = std::atan2(cym - y, cxm - x);
-        turn_rate = std::clamp(WrapAngle(to_centre - heading), -0.35, 0.35);
+        turn_rate = std::clamp(WrapAngle(to_centre - heading), -0.2, 0.2);
       }
-      turn_rate = std::clamp(turn_rate, -0.35, 0.35);
+      turn_rate = std::clamp(turn_rate, -0.2, 0.2);
       const double dh = turn_rate;
       const double cmd_dx = o.step_m * std::cos(0.5 * dh), cmd_dy = o.step_m * std::sin(0.5 * dh);
       st.slip = rng.Uniform() < o.slip_probability ? rng.Uniform(o.slip_min, o.slip_max) : 0.0;

@@ -63,7 +63,7 @@ struct RoverOptions {
   double x1_m = 5.0, y1_m = 5.0;  // ... and north-east corner, metres.
   double start_x_m = -1, start_y_m = -1;  // Start position (negative: centre of the rectangle).
   double start_heading_rad = 1e9;         // Start heading (>= 1e9: random).
-  double turn_sigma_rad = 0.08;    // Per-step change of the turn rate (curvature random walk).
+  double turn_sigma_rad = 0.04;    // Per-step change of the turn rate (curvature random walk).
   double camera_height_m = 1.2;    // Camera centre above the body origin (on the ground), m.
   double pitch_down_deg = 45.0;    // Camera pitch below the horizontal, degrees.
   double q_x = 4e-4;               // Odometry variance along body x per metre, m^2/m.

@@ -68,7 +68,7 @@ class Terrain {
     double rock_density_scale = 1.0;        // Multiplies the type's rocks per square metre.
     double crater_density_scale = 1.0;      // Multiplies the type's craters per square metre.
     double max_rock_radius_m = 0.3;         // Largest rock radius, metres.
-    double border_taper_m = 0.5;            // Heights fade to 0 over this distance from the edge.
+    double border_taper_m = 1.0;            // Heights fade to 0 over this distance from the edge.
     std::vector<Marker> markers;            // Optional painted targets (none by default).
     Status Check() const;
   };

@@ -1,0 +1,81 @@
+// evaluate: compares estimated poses with a simulated scene's ground truth.
+//
+//   evaluate --truth DIR --estimate FILE [--json] [--plot PNG] [--html HTML] [--particles CSV]
+#include <iostream>
+#include <opencv2/imgcodecs.hpp>
+#include <string>
+#include <vector>
+
+#include "base/cli.h"
+#include "base/file_util.h"
+#include "sim/evaluate.h"
+
+namespace {
+
+using helimap::ExitWithError;
+using helimap::Status;
+constexpr const char* kProgram = "evaluate";
+
+int Main(int argc, char** argv) {
+  helimap::ArgParser args(
+      "evaluate",
+      "Compares estimated poses (CSV name_or_step,x_m,y_m[,z_m][,heading_rad][,converged]) with "
+      "the "
+      "ground truth of a `simulate scene` folder: errors, percentiles, recall, convergence.");
+  args.AddOption("truth", "scene folder written by `simulate scene`", "", /*required=*/true);
+  args.AddOption("estimate", "estimate CSV", "", /*required=*/true);
+  args.AddFlag("json", "print JSON instead of a table");
+  args.AddOption("plot", "write the trajectory over the orthophoto to this PNG");
+  args.AddOption("html", "write an HTML summary (with --plot, it links the PNG)");
+  args.AddOption("particles", "particle CSV step,x_m,y_m[,weight] (last step is drawn)");
+  args.AddOption("wrong-place-m", "a converged estimate farther than this is wrong", "2.0");
+  if (Status s = args.Parse(argc, argv); !s.ok()) return ExitWithError(kProgram, s);
+  if (args.help_requested()) {
+    std::cout << args.Help();
+    return 0;
+  }
+  auto truth = helimap::sim::ReadGroundTruth(args.Get("truth"));
+  if (!truth.ok()) return ExitWithError(kProgram, truth.status());
+  auto estimates = helimap::sim::ReadEstimates(args.Get("estimate"));
+  if (!estimates.ok()) return ExitWithError(kProgram, estimates.status());
+  helimap::sim::EvaluationOptions options;
+  auto wrong = args.GetDouble("wrong-place-m");
+  if (!wrong.ok()) return ExitWithError(kProgram, wrong.status());
+  options.wrong_place_m = *wrong;
+  auto result = helimap::sim::Evaluate(*truth, *estimates, options);
+  if (!result.ok()) return ExitWithError(kProgram, result.status());
+  std::vector<helimap::sim::Particle> particles;
+  if (args.Has("particles")) {
+    auto p = helimap::sim::ReadParticles(args.Get("particles"));
+    if (!p.ok()) return ExitWithError(kProgram, p.status());
+    particles = std::move(*p);
+  }
+  std::string plot_rel;
+  if (args.Has("plot")) {
+    auto image = helimap::sim::DrawTrajectory(*truth, *result, particles);
+    if (!image.ok()) return ExitWithError(kProgram, image.status());
+    std::vector<uchar> png;
+    cv::imencode(".png", *image, png);
+    const std::string path = args.Get("plot");
+    if (Status s = helimap::WriteFileAtomically(path, png.data(), png.size()); !s.ok()) {
+      return ExitWithError(kProgram, s);
+    }
+    plot_rel = path.substr(path.rfind('/') + 1);
+  }
+  if (args.Has("html")) {
+    const std::string html = helimap::sim::EvaluationToHtml(
+        *result, "helimap evaluation: " + args.Get("estimate"), plot_rel);
+    if (Status s = helimap::WriteFileAtomically(args.Get("html"), html); !s.ok()) {
+      return ExitWithError(kProgram, s);
+    }
+  }
+  std::cout << (args.Flag("json") ? helimap::sim::EvaluationToJson(*result)
+                                  : helimap::sim::EvaluationToText(*result));
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  return helimap::RunCli(kProgram, [&] { return Main(argc, argv); });
+}
