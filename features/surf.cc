@@ -20,9 +20,8 @@ namespace {
 constexpr int kHaarSize0 = 9;    // Filter side of the first layer of the first octave (paper 3.3).
 constexpr int kHaarSizeInc = 6;  // Side increment between layers of octave 0 (doubles per octave).
 constexpr int kOriRadius = 6;    // Orientation samples within radius 6s (paper 4.1).
-constexpr double kOriSigma = 2.0;  // Gaussian weight of orientation samples, in units of s.
-constexpr double kOriWindowRad = CV_PI / 3.0;  // Sliding orientation window.
-constexpr int kPatchSize = 20;                 // Descriptor window side, in units of s (paper 4.2).
+constexpr double kOriSigma = 2.0;      // Gaussian weight of orientation samples, in units of s.
+constexpr int kPatchSize = 20;         // Descriptor window side, in units of s (paper 4.2).
 constexpr double kDescSigma = 3.3;     // Gaussian weight of descriptor samples, in units of s.
 constexpr int kRowsPerTask = 32;       // Grid rows of a detection task (fixed: determinism).
 constexpr int kKeypointsPerTask = 64;  // Keypoints described per task.
@@ -105,17 +104,21 @@ struct HessianFilter {
   // Offsets (in integral-image entries, relative to the filter's top-left corner) of the corners
   // of the boxes: Dxx = (outer - 3 * middle) / lobe area, same for Dyy, Dxy from four boxes.
   int xx_outer[4], xx_mid[4], yy_outer[4], yy_mid[4], xy[4][4];
+  // The same 32 corners as (x, y) pixel offsets, in the order of the arrays above.
+  int corner_x[32], corner_y[32];
   float inv_area_xx = 0.f, inv_area_yy = 0.f, inv_area_xy = 0.f;
 };
 
 int ScaledCoord(int size, int v) { return cvRound(static_cast<float>(size) / 9.0f * v); }
 
-void BoxCorners(int x0, int y0, int x1, int y1, int stride, int* out) {
+void BoxCorners(int x0, int y0, int x1, int y1, int stride, int* out, int* xs, int* ys) {
   // Order: (x1,y1) + (x0,y0) - (x1,y0) - (x0,y1).
-  out[0] = y1 * stride + x1;
-  out[1] = y0 * stride + x0;
-  out[2] = y0 * stride + x1;
-  out[3] = y1 * stride + x0;
+  const int cx[4] = {x1, x0, x1, x0}, cy[4] = {y1, y0, y0, y1};
+  for (int k = 0; k < 4; ++k) {
+    out[k] = cy[k] * stride + cx[k];
+    xs[k] = cx[k];
+    ys[k] = cy[k];
+  }
 }
 
 HessianFilter MakeHessianFilter(int size, int stride) {
@@ -129,14 +132,16 @@ HessianFilter MakeHessianFilter(int size, int stride) {
   // equal areas and S_left - 2 S_mid + S_right = S_outer - 3 S_mid.
   assert(c3 - c0 == c6 - c3 && c6 - c3 == c9 - c6);
   assert(c4 - c1 == c8 - c5);
-  BoxCorners(c0, c2, c9, c7, stride, f.xx_outer);
-  BoxCorners(c3, c2, c6, c7, stride, f.xx_mid);
-  BoxCorners(c2, c0, c7, c9, stride, f.yy_outer);
-  BoxCorners(c2, c3, c7, c6, stride, f.yy_mid);
-  BoxCorners(c1, c1, c4, c4, stride, f.xy[0]);  // +1
-  BoxCorners(c5, c1, c8, c4, stride, f.xy[1]);  // -1
-  BoxCorners(c1, c5, c4, c8, stride, f.xy[2]);  // -1
-  BoxCorners(c5, c5, c8, c8, stride, f.xy[3]);  // +1
+  int* xs = f.corner_x;
+  int* ys = f.corner_y;
+  BoxCorners(c0, c2, c9, c7, stride, f.xx_outer, xs + 0, ys + 0);
+  BoxCorners(c3, c2, c6, c7, stride, f.xx_mid, xs + 4, ys + 4);
+  BoxCorners(c2, c0, c7, c9, stride, f.yy_outer, xs + 8, ys + 8);
+  BoxCorners(c2, c3, c7, c6, stride, f.yy_mid, xs + 12, ys + 12);
+  BoxCorners(c1, c1, c4, c4, stride, f.xy[0], xs + 16, ys + 16);  // +1
+  BoxCorners(c5, c1, c8, c4, stride, f.xy[1], xs + 20, ys + 20);  // -1
+  BoxCorners(c1, c5, c4, c8, stride, f.xy[2], xs + 24, ys + 24);  // -1
+  BoxCorners(c5, c5, c8, c8, stride, f.xy[3], xs + 28, ys + 28);  // +1
   f.inv_area_xx = 1.0f / static_cast<float>((c3 - c0) * (c7 - c2));
   f.inv_area_yy = f.inv_area_xx;
   f.inv_area_xy = 1.0f / static_cast<float>((c4 - c1) * (c4 - c1));
@@ -199,33 +204,92 @@ Octave MakeOctave(int index, int num_layers, const IntegralImage& integral) {
   return oct;
 }
 
+// Integral-image rows as the det(H) loops read them. For a sampling step of 1 this is the integral
+// image itself. For a step st > 1 the entries of each row are regrouped by column phase
+// (x mod st): entry x = c * st + t of a row sits at phase (t mod st), index c + floor(t / st), so
+// that for a fixed corner offset t consecutive grid columns c read consecutive memory and the
+// loop vectorizes like the step-1 one.
+struct PhasedRows {
+  const uint32_t* data = nullptr;
+  int y_first = 0;     // Integral-image row of the first stored row.
+  int phase_len = 0;   // Entries per phase.
+  size_t row_len = 0;  // step * phase_len (or the integral stride for step 1).
+  int step = 1;
+  std::vector<uint32_t> storage;
+
+  // Pointer p such that p[c] is integral entry (c * step + t, y).
+  const uint32_t* Column(int y, int t) const {
+    const int phase = ((t % step) + step) % step;
+    const int shift = (t - phase) / step;
+    return data + static_cast<size_t>(y - y_first) * row_len +
+           static_cast<size_t>(phase) * phase_len + shift;
+  }
+};
+
+void MakePhasedRows(const IntegralImage& integral, int step, int y_first, int y_last,
+                    PhasedRows* rows) {
+  rows->step = step;
+  if (step == 1) {
+    rows->data = integral.data.data();
+    rows->y_first = 0;
+    rows->phase_len = integral.stride;
+    rows->row_len = integral.stride;
+    return;
+  }
+  y_first = std::max(0, y_first);
+  y_last = std::min(integral.height, y_last);
+  rows->y_first = y_first;
+  rows->phase_len = (integral.stride + step - 1) / step;
+  rows->row_len = static_cast<size_t>(step) * rows->phase_len;
+  // Entries beyond a phase's last column are never read, so they are left unset.
+  rows->storage.resize(rows->row_len * std::max(0, y_last - y_first + 1));
+  for (int y = y_first; y <= y_last; ++y) {
+    const uint32_t* src = integral.data.data() + static_cast<size_t>(y) * integral.stride;
+    uint32_t* dst = rows->storage.data() + (y - y_first) * rows->row_len;
+    for (int phase = 0; phase < step; ++phase) {
+      uint32_t* out = dst + static_cast<size_t>(phase) * rows->phase_len;
+      for (int k = 0, x = phase; x < integral.stride; ++k, x += step) out[k] = src[x];
+    }
+  }
+  rows->data = rows->storage.data();
+}
+
 // Fills grid rows [r0, r1) of a det(H) layer, where the filter fits, into `det`, whose first row
-// is grid row `row_offset` (grid_w floats per row).
-void ComputeDetRows(const IntegralImage& integral, const Octave& oct, const Layer& layer, int r0,
-                    int r1, int row_offset, float* det) {
+// is grid row `row_offset` (grid_w floats per row). Compiled for AVX2 as well as the baseline and
+// dispatched at run time; the AVX2 clone performs the same IEEE operations (no FMA), so the
+// result does not depend on the CPU.
+__attribute__((target_clones("avx2", "default"))) void ComputeDetRows(const PhasedRows& rows,
+                                                                      const Octave& oct,
+                                                                      const Layer& layer, int r0,
+                                                                      int r1, int row_offset,
+                                                                      float* det) {
   const HessianFilter& f = layer.filter;
   const int step = oct.step;
   const int half = f.size / 2;
   r0 = std::max(r0, layer.r_min);
   r1 = std::min(r1, layer.r_max + 1);
+  const float wxx = f.inv_area_xx, wyy = f.inv_area_yy, wxy = f.inv_area_xy;
   for (int r = r0; r < r1; ++r) {
-    float* out = det + static_cast<size_t>(r - row_offset) * oct.grid_w;
-    const uint32_t* row =
-        integral.data.data() + static_cast<size_t>(r * step - half) * integral.stride;
-    if (step == 1) {
-      // Contiguous: written so that the compiler vectorizes it.
-      const uint32_t* base = row - half;
-      for (int c = layer.c_min; c <= layer.c_max; ++c) {
-        float dxx, dyy, dxy;
-        HessianAt(base + c, f, &dxx, &dyy, &dxy);
-        out[c] = dxx * dyy - 0.81f * dxy * dxy;
-      }
-    } else {
-      for (int c = layer.c_min; c <= layer.c_max; ++c) {
-        float dxx, dyy, dxy;
-        HessianAt(row + (c * step - half), f, &dxx, &dyy, &dxy);
-        out[c] = dxx * dyy - 0.81f * dxy * dxy;
-      }
+    float* __restrict out = det + static_cast<size_t>(r - row_offset) * oct.grid_w;
+    const int y_top = r * step - half;
+    const uint32_t* p[32];
+    for (int k = 0; k < 32; ++k) p[k] = rows.Column(y_top + f.corner_y[k], f.corner_x[k] - half);
+    // Named copies so that the compiler keeps them in registers and vectorizes over c.
+    const uint32_t* __restrict p0 = p[0], * __restrict p1 = p[1], * __restrict p2 = p[2], * __restrict p3 = p[3], * __restrict p4 = p[4], * __restrict p5 = p[5], * __restrict p6 = p[6], * __restrict p7 = p[7];
+    const uint32_t* __restrict p8 = p[8], * __restrict p9 = p[9], * __restrict p10 = p[10], * __restrict p11 = p[11], * __restrict p12 = p[12], * __restrict p13 = p[13], * __restrict p14 = p[14], * __restrict p15 = p[15];
+    const uint32_t* __restrict p16 = p[16], * __restrict p17 = p[17], * __restrict p18 = p[18], * __restrict p19 = p[19], * __restrict p20 = p[20], * __restrict p21 = p[21], * __restrict p22 = p[22], * __restrict p23 = p[23];
+    const uint32_t* __restrict p24 = p[24], * __restrict p25 = p[25], * __restrict p26 = p[26], * __restrict p27 = p[27], * __restrict p28 = p[28], * __restrict p29 = p[29], * __restrict p30 = p[30], * __restrict p31 = p[31];
+    for (int c = layer.c_min; c <= layer.c_max; ++c) {
+      const uint32_t xx = (p0[c] + p1[c] - p2[c] - p3[c]) - 3u * (p4[c] + p5[c] - p6[c] - p7[c]);
+      const uint32_t yy =
+          (p8[c] + p9[c] - p10[c] - p11[c]) - 3u * (p12[c] + p13[c] - p14[c] - p15[c]);
+      const uint32_t xy = (p16[c] + p17[c] - p18[c] - p19[c]) -
+                          (p20[c] + p21[c] - p22[c] - p23[c]) -
+                          (p24[c] + p25[c] - p26[c] - p27[c]) + (p28[c] + p29[c] - p30[c] - p31[c]);
+      const float dxx = static_cast<float>(static_cast<int32_t>(xx)) * wxx;
+      const float dyy = static_cast<float>(static_cast<int32_t>(yy)) * wyy;
+      const float dxy = static_cast<float>(static_cast<int32_t>(xy)) * wxy;
+      out[c] = dxx * dyy - 0.81f * dxy * dxy;
     }
   }
 }
@@ -381,12 +445,17 @@ void DetectKeypoints(const IntegralImage& integral, const SurfOptions& options, 
     // Reused across tasks of a thread; only cells written by this task are read.
     thread_local std::vector<float> buffer;
     if (buffer.size() < layer_cells * num_layers) buffer.resize(layer_cells * num_layers);
+    // Integral rows this band reads: filters of the largest layer, one grid row beyond the band.
+    thread_local PhasedRows rows;
+    const int largest = oct.layers.back().filter.size;
+    MakePhasedRows(integral, oct.step, (band.r0 - 1) * oct.step - largest / 2,
+                   (band.r1 + 1) * oct.step + largest / 2 + 1, &rows);
     std::vector<const float*> dets(num_layers);
     for (int k = 0; k < num_layers; ++k) {
       float* det = buffer.data() + layer_cells * k;
       dets[k] = det;
       if (oct.layers[k].valid()) {
-        ComputeDetRows(integral, oct, oct.layers[k], band.r0 - 1, band.r1 + 1, row_offset, det);
+        ComputeDetRows(rows, oct, oct.layers[k], band.r0 - 1, band.r1 + 1, row_offset, det);
       }
     }
     for (int k = 1; k <= options.num_octave_layers; ++k) {
@@ -481,8 +550,7 @@ bool FitsRelative(const IntegralImage& integral, double extent) {
 }
 
 // Dominant direction (radians, image frame: from +x towards +y) of the Gaussian-weighted Haar
-// responses of side 4s in a radius-6s circle, by a pi/3 window sliding over the sorted response
-// angles (every window start at a response angle is tried, so the maximum is exact).
+// responses of side 4s in a radius-6s circle, by a pi/3 window sliding around the circle.
 double DominantOrientation(const IntegralImage& integral, double cx, double cy, double s) {
   const auto& samples = OrientationSamples();
   struct Resp {
@@ -550,29 +618,30 @@ double DominantOrientation(const IntegralImage& integral, double cx, double cy, 
     }
   }
   if (n == 0) return 0.0;
-  std::sort(resp, resp + n, [](const Resp& a, const Resp& b) {
-    if (a.angle != b.angle) return a.angle < b.angle;
-    if (a.x != b.x) return a.x < b.x;
-    return a.y < b.y;
-  });
-  // Prefix sums over the sequence unrolled twice around the circle.
-  double px[2 * (2 * kOriRadius + 1) * (2 * kOriRadius + 1) + 1], py[sizeof(px) / sizeof(px[0])];
+  // Sliding window: responses are accumulated into 1-degree bins of their angle, and every window
+  // of 60 consecutive bins (start every degree) is summed from prefix sums around the circle. No
+  // sort; the window edges are quantized to 1 degree (OpenCV tests 72 windows 5 degrees apart).
+  constexpr int kBins = 360;
+  constexpr int kWindowBins = 60;
+  static_assert(kWindowBins * 6 == kBins, "window = pi/3");
+  double bin_x[kBins] = {}, bin_y[kBins] = {};
+  for (int k = 0; k < n; ++k) {
+    double deg = resp[k].angle * (180.0 / CV_PI);
+    if (deg < 0.0) deg += 360.0;
+    const int bin = std::min(kBins - 1, std::max(0, static_cast<int>(deg)));
+    bin_x[bin] += resp[k].x;
+    bin_y[bin] += resp[k].y;
+  }
+  double px[kBins + kWindowBins + 1], py[kBins + kWindowBins + 1];
   px[0] = py[0] = 0.0;
-  for (int k = 0; k < 2 * n; ++k) {
-    px[k + 1] = px[k] + resp[k % n].x;
-    py[k + 1] = py[k] + resp[k % n].y;
+  for (int k = 0; k < kBins + kWindowBins; ++k) {
+    px[k + 1] = px[k] + bin_x[k % kBins];
+    py[k + 1] = py[k] + bin_y[k % kBins];
   }
   double best = -1.0, best_x = 0.0, best_y = 0.0;
-  int end = 0;
-  for (int start = 0; start < n; ++start) {
-    const double limit = resp[start].angle + kOriWindowRad;
-    if (end < start) end = start;
-    while (end < start + n) {
-      const double a = end < n ? resp[end].angle : resp[end - n].angle + 2.0 * CV_PI;
-      if (a >= limit) break;
-      ++end;
-    }
-    const double sx = px[end] - px[start], sy = py[end] - py[start];
+  for (int start = 0; start < kBins; ++start) {
+    const double sx = px[start + kWindowBins] - px[start];
+    const double sy = py[start + kWindowBins] - py[start];
     const double mod = sx * sx + sy * sy;
     if (mod > best) {
       best = mod;

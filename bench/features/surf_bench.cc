@@ -1,0 +1,236 @@
+// Benchmark: the in-house SURF beside OpenCV's SIFT, ORB and AKAZE.
+//
+// For synthetic terrain and for real aerial images (../shared/datasets/caliterra/images), at
+// 640x480 and 1600x1200: time per image (single-threaded thread CPU time, so that other load on
+// the machine does not count, and wall time with 2 threads), number of keypoints, and correct
+// matches after rotating the image by 30 degrees and scaling it by 0.7: nearest-neighbour
+// matching with Lowe's ratio test (0.8; L2 for float descriptors, Hamming for binary ones), a match
+// being correct when it lands within 3 pixels of the true transformed position. Prints a table.
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <ctime>
+#include <filesystem>
+#include <functional>
+#include <iostream>
+#include <memory>
+#include <opencv2/core/utility.hpp>
+#include <opencv2/features2d.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <string>
+#include <vector>
+
+#include "base/cli.h"
+#include "features/surf.h"
+
+namespace helimap::features {
+namespace {
+
+// Same generator as tests/features/surf_test.cc: albedo, mottling, rocks of many sizes, blur.
+cv::Mat MakeTerrain(int width, int height, uint64_t seed) {
+  cv::RNG rng(seed);
+  cv::Mat low(height / 24 + 2, width / 24 + 2, CV_32F);
+  rng.fill(low, cv::RNG::UNIFORM, 70, 180);
+  cv::Mat base;
+  cv::resize(low, base, cv::Size(width, height), 0, 0, cv::INTER_CUBIC);
+  cv::Mat mid(height / 5 + 2, width / 5 + 2, CV_32F);
+  rng.fill(mid, cv::RNG::NORMAL, 0, 10);
+  cv::Mat mid_up;
+  cv::resize(mid, mid_up, cv::Size(width, height), 0, 0, cv::INTER_CUBIC);
+  base += mid_up;
+  cv::Mat img;
+  base.convertTo(img, CV_8U);
+  const int rocks = width * height / 700;
+  for (int i = 0; i < rocks; ++i) {
+    const cv::Point2f c(rng.uniform(0.f, static_cast<float>(width)),
+                        rng.uniform(0.f, static_cast<float>(height)));
+    const double r = std::exp(rng.uniform(std::log(1.5), std::log(12.0)));
+    const double aspect = rng.uniform(0.5, 1.0);
+    const double delta = (rng.uniform(0, 2) == 0 ? -1 : 1) * rng.uniform(30.0, 90.0);
+    const int shift = 4;
+    const cv::Point ci(cvRound(c.x * (1 << shift)), cvRound(c.y * (1 << shift)));
+    const cv::Size axes(cvRound(r * (1 << shift)), cvRound(r * aspect * (1 << shift)));
+    const int x = std::clamp(cvRound(c.x), 0, width - 1);
+    const int y = std::clamp(cvRound(c.y), 0, height - 1);
+    const double v = std::clamp(img.at<uint8_t>(y, x) + delta, 0.0, 255.0);
+    cv::ellipse(img, ci, axes, rng.uniform(0.0, 180.0), 0, 360, cv::Scalar(v), cv::FILLED,
+                cv::LINE_AA, shift);
+  }
+  cv::GaussianBlur(img, img, cv::Size(0, 0), 0.8);
+  return img;
+}
+
+double ThreadCpuSeconds() {
+  timespec ts;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+
+double WallSeconds() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+struct Method {
+  std::string name;
+  int norm;  // cv::NORM_L2 or cv::NORM_HAMMING.
+  // Detects and describes with `threads` threads (1 or 2).
+  std::function<void(const cv::Mat&, int, std::vector<cv::KeyPoint>*, cv::Mat*)> run;
+};
+
+std::vector<Method> Methods() {
+  std::vector<Method> m;
+  auto surf = [](double threshold, bool upright) {
+    return [threshold, upright](const cv::Mat& img, int threads, std::vector<cv::KeyPoint>* k,
+                                cv::Mat* d) {
+      SurfOptions o;
+      o.hessian_threshold = threshold;
+      o.upright = upright;
+      o.num_threads = threads;
+      const Status s = DetectAndComputeSurf(img, o, k, d);
+      if (!s.ok()) std::cerr << s.ToString() << "\n";
+    };
+  };
+  auto opencv = [](cv::Ptr<cv::Feature2D> f) {
+    return [f](const cv::Mat& img, int threads, std::vector<cv::KeyPoint>* k, cv::Mat* d) {
+      cv::setNumThreads(threads);
+      f->detectAndCompute(img, cv::noArray(), *k, *d);
+    };
+  };
+  m.push_back({"surf-400", cv::NORM_L2, surf(400.0, false)});
+  m.push_back({"surf-6000", cv::NORM_L2, surf(6000.0, false)});
+  m.push_back({"u-surf-400", cv::NORM_L2, surf(400.0, true)});
+  m.push_back({"sift", cv::NORM_L2, opencv(cv::SIFT::create())});
+  m.push_back({"orb-5000", cv::NORM_HAMMING, opencv(cv::ORB::create(5000))});
+  m.push_back({"akaze", cv::NORM_HAMMING, opencv(cv::AKAZE::create())});
+  return m;
+}
+
+// Correct ratio-test matches from image 1 to image 2 = affine(image 1); also the match count.
+void CountCorrect(const std::vector<cv::KeyPoint>& k1, const cv::Mat& d1,
+                  const std::vector<cv::KeyPoint>& k2, const cv::Mat& d2, int norm,
+                  const cv::Matx23d& a, int* correct, int* total) {
+  *correct = *total = 0;
+  if (k1.empty() || k2.size() < 2) return;
+  cv::BFMatcher matcher(norm);
+  std::vector<std::vector<cv::DMatch>> knn;
+  matcher.knnMatch(d1, d2, knn, 2);
+  for (const auto& m : knn) {
+    if (m.size() < 2 || m[0].distance >= 0.8f * m[1].distance) continue;
+    ++*total;
+    const cv::Point2f p = k1[m[0].queryIdx].pt;
+    const cv::Point2d q(a(0, 0) * p.x + a(0, 1) * p.y + a(0, 2),
+                        a(1, 0) * p.x + a(1, 1) * p.y + a(1, 2));
+    const cv::Point2f r = k2[m[0].trainIdx].pt;
+    if (std::hypot(r.x - q.x, r.y - q.y) <= 3.0) ++*correct;
+  }
+}
+
+struct Row {
+  double cpu_ms = 0, wall2_ms = 0, keypoints = 0;
+  double rot_correct = 0, rot_total = 0, scale_correct = 0, scale_total = 0;
+  int images = 0;
+};
+
+int Main(int argc, char** argv) {
+  ArgParser args("bench_features_surf",
+                 "Times the in-house SURF beside OpenCV SIFT/ORB/AKAZE and counts correct matches "
+                 "under rotation and scale.");
+  args.AddOption("caliterra", "folder of real aerial JPEGs", "../shared/datasets/caliterra/images");
+  args.AddOption("images", "images per set", "3");
+  if (Status s = args.Parse(argc, argv); !s.ok()) return ExitWithError("bench_features_surf", s);
+  if (args.help_requested()) {
+    std::cout << args.Help();
+    return 0;
+  }
+  auto n_or = args.GetInt("images");
+  if (!n_or.ok()) return ExitWithError("bench_features_surf", n_or.status());
+  const int n = static_cast<int>(*n_or);
+
+  std::vector<cv::Mat> real;
+  std::vector<std::string> files;
+  std::error_code ec;
+  for (const auto& e : std::filesystem::directory_iterator(args.Get("caliterra"), ec)) {
+    if (e.path().extension() == ".jpg" || e.path().extension() == ".JPG") {
+      files.push_back(e.path().string());
+    }
+  }
+  std::sort(files.begin(), files.end());
+  for (int i = 0; i < n && !files.empty(); ++i) {
+    // Spread over the sequence (climbing and cruising frames).
+    const std::string& f = files[(files.size() * (2 * i + 1)) / (2 * n)];
+    cv::Mat img = cv::imread(f, cv::IMREAD_GRAYSCALE);
+    if (!img.empty()) real.push_back(img);
+  }
+  if (real.empty()) std::cerr << "no images in " << args.Get("caliterra") << ": synthetic only\n";
+
+  const std::vector<Method> methods = Methods();
+  std::printf("%-10s %-9s %-10s %9s %9s %7s %17s %17s\n", "set", "size", "method", "ms(1thr)",
+              "ms(2thr)", "kpts", "rot30 ok/matches", "scale0.7 ok/mat.");
+  for (const std::string set : {"synthetic", "caliterra"}) {
+    for (const cv::Size size : {cv::Size(640, 480), cv::Size(1600, 1200)}) {
+      std::vector<cv::Mat> images;
+      for (int i = 0; i < n; ++i) {
+        if (set == "synthetic") {
+          images.push_back(MakeTerrain(size.width, size.height, 100 + i));
+        } else if (i < static_cast<int>(real.size())) {
+          cv::Mat r;
+          cv::resize(real[i], r, size, 0, 0, cv::INTER_AREA);
+          images.push_back(r);
+        }
+      }
+      if (images.empty()) continue;
+      for (const Method& method : methods) {
+        Row row;
+        for (const cv::Mat& img : images) {
+          std::vector<cv::KeyPoint> k1, k2;
+          cv::Mat d1, d2;
+          double t0 = ThreadCpuSeconds();
+          method.run(img, 1, &k1, &d1);
+          row.cpu_ms += (ThreadCpuSeconds() - t0) * 1e3;
+          t0 = WallSeconds();
+          method.run(img, 2, &k2, &d2);
+          row.wall2_ms += (WallSeconds() - t0) * 1e3;
+          row.keypoints += static_cast<double>(k1.size());
+          // Rotation by 30 degrees about the centre (counter-clockwise as displayed).
+          const cv::Point2f c((img.cols - 1) / 2.f, (img.rows - 1) / 2.f);
+          const cv::Matx23d rot(cv::getRotationMatrix2D(c, 30.0, 1.0));
+          cv::Mat rotated;
+          cv::warpAffine(img, rotated, cv::Mat(rot), img.size(), cv::INTER_LINEAR,
+                         cv::BORDER_CONSTANT);
+          method.run(rotated, 2, &k2, &d2);
+          int ok = 0, total = 0;
+          CountCorrect(k1, d1, k2, d2, method.norm, rot, &ok, &total);
+          row.rot_correct += ok;
+          row.rot_total += total;
+          // Scale by 0.7 (pixel-centre convention of cv::resize).
+          const double f = 0.7;
+          cv::Mat scaled;
+          cv::resize(img, scaled, cv::Size(), f, f, cv::INTER_AREA);
+          const cv::Matx23d sc(f, 0, 0.5 * f - 0.5, 0, f, 0.5 * f - 0.5);
+          method.run(scaled, 2, &k2, &d2);
+          CountCorrect(k1, d1, k2, d2, method.norm, sc, &ok, &total);
+          row.scale_correct += ok;
+          row.scale_total += total;
+          ++row.images;
+        }
+        const double m = row.images;
+        std::printf("%-10s %4dx%-4d %-10s %9.1f %9.1f %7.0f %8.0f/%-8.0f %8.0f/%-8.0f\n",
+                    set.c_str(), size.width, size.height, method.name.c_str(), row.cpu_ms / m,
+                    row.wall2_ms / m, row.keypoints / m, row.rot_correct / m, row.rot_total / m,
+                    row.scale_correct / m, row.scale_total / m);
+        std::fflush(stdout);
+      }
+    }
+  }
+  return 0;
+}
+
+}  // namespace
+}  // namespace helimap::features
+
+int main(int argc, char** argv) {
+  return helimap::RunCli("bench_features_surf",
+                         [&] { return helimap::features::Main(argc, argv); });
+}
