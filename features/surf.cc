@@ -719,19 +719,44 @@ void Describe(const IntegralImage& integral, double cx, double cy, double s, dou
   const bool fast = cx - reach >= 0 && cy - reach >= 0 && cx + reach <= integral.width - 1 &&
                     cy + reach <= integral.height - 1 && FitsRelative(integral, s + 1.0);
   const double half = 0.5 * s, inv_area = 1.0 / (s * s);
-  for (int i = 0; i < kN; ++i) {
-    for (int j = 0; j < kN; ++j) {
-      const double u = (j - c) * s, v = (i - c) * s;  // Along / across the keypoint direction.
-      const double x = cx + u * cos_a - v * sin_a;
-      const double y = cy + u * sin_a + v * cos_a;
-      if (fast) {
-        const double x0 = x + 0.5 - half, y0 = y + 0.5 - half, x1 = x0 + s, y1 = y0 + s;
-        const uint32_t ref = integral.At(static_cast<int>(x0), static_cast<int>(y0));
-        const double sum =
-            RelativeIntegral(integral, ref, x1, y1) - RelativeIntegral(integral, ref, x1, y0) -
-            RelativeIntegral(integral, ref, x0, y1) + RelativeIntegral(integral, ref, x0, y0);
-        patch[i][j] = static_cast<float>(sum * inv_area);
-      } else {
+  // Grid steps along the keypoint direction (j) and across it (i).
+  const double ux = s * cos_a, uy = s * sin_a, vx = -s * sin_a, vy = s * cos_a;
+  if (fast) {
+    // Top-left corner of box (0, 0) in integral-image coordinates (pixel k covers [k, k + 1)).
+    const double x_start = cx + 0.5 - half - c * (ux + vx);
+    const double y_start = cy + 0.5 - half - c * (uy + vy);
+    const uint32_t* data = integral.data.data();
+    const size_t stride = integral.stride;
+    for (int i = 0; i < kN; ++i) {
+      const double xr = x_start + i * vx, yr = y_start + i * vy;
+      for (int j = 0; j < kN; ++j) {
+        const double x0 = xr + j * ux, y0 = yr + j * uy, x1 = x0 + s, y1 = y0 + s;
+        const int ix0 = static_cast<int>(x0), ix1 = static_cast<int>(x1);
+        const int iy0 = static_cast<int>(y0), iy1 = static_cast<int>(y1);
+        const double fx0 = x0 - ix0, fx1 = x1 - ix1, fy0 = y0 - iy0, fy1 = y1 - iy1;
+        const uint32_t* r0 = data + iy0 * stride;
+        const uint32_t* r1 = data + iy1 * stride;
+        const uint32_t ref = r0[ix0];
+        // Integral entries relative to `ref` (see RelativeIntegral), interpolated along x on the
+        // four rows iy0, iy0 + 1, iy1, iy1 + 1, then along y.
+        auto h = [ref](const uint32_t* row, int ix, double f) {
+          const double a = static_cast<int32_t>(row[ix] - ref);
+          return a + f * static_cast<int32_t>(row[ix + 1] - row[ix]);
+        };
+        const double a00 = h(r0, ix0, fx0), b00 = h(r0 + stride, ix0, fx0);
+        const double a10 = h(r0, ix1, fx1), b10 = h(r0 + stride, ix1, fx1);
+        const double a01 = h(r1, ix0, fx0), b01 = h(r1 + stride, ix0, fx0);
+        const double a11 = h(r1, ix1, fx1), b11 = h(r1 + stride, ix1, fx1);
+        const double j00 = a00 + fy0 * (b00 - a00), j10 = a10 + fy0 * (b10 - a10);
+        const double j01 = a01 + fy1 * (b01 - a01), j11 = a11 + fy1 * (b11 - a11);
+        patch[i][j] = static_cast<float>((j11 - j10 - j01 + j00) * inv_area);
+      }
+    }
+  } else {
+    for (int i = 0; i < kN; ++i) {
+      for (int j = 0; j < kN; ++j) {
+        const double x = cx + (j - c) * ux + (i - c) * vx;
+        const double y = cy + (j - c) * uy + (i - c) * vy;
         patch[i][j] = static_cast<float>(BoxMean(integral, x, y, s));
       }
     }
