@@ -568,19 +568,35 @@ double DominantOrientation(const IntegralImage& integral, double cx, double cy, 
   if (FitsRelative(integral, 2 * kR * s)) {
     const uint32_t ref = integral.At(std::clamp(static_cast<int>(cx), 0, integral.width),
                                      std::clamp(static_cast<int>(cy), 0, integral.height));
+    // The grid is axis-aligned: cell indices and fractions are computed once per column and row.
     double grid[kG][kG];
     bool inside_x[kG], inside_y[kG];
-    double gx[kG], gy[kG];
+    int ix[kG], iy[kG];
+    double fx[kG], fy[kG];
     for (int m = 0; m < kG; ++m) {
-      gx[m] = cx + 0.5 + (m - kR) * s;  // Pixel k covers [k, k + 1) in the integral frame.
-      gy[m] = cy + 0.5 + (m - kR) * s;
-      inside_x[m] = gx[m] >= 0.0 && gx[m] <= w;
-      inside_y[m] = gy[m] >= 0.0 && gy[m] <= h;
+      const double gx = cx + 0.5 + (m - kR) * s;  // Pixel k covers [k, k + 1) in this frame.
+      const double gy = cy + 0.5 + (m - kR) * s;
+      inside_x[m] = gx >= 0.0 && gx <= w;
+      inside_y[m] = gy >= 0.0 && gy <= h;
+      ix[m] = inside_x[m] ? std::min(static_cast<int>(gx), integral.width - 1) : 0;
+      iy[m] = inside_y[m] ? std::min(static_cast<int>(gy), integral.height - 1) : 0;
+      fx[m] = gx - ix[m];
+      fy[m] = gy - iy[m];
     }
+    const uint32_t* data = integral.data.data();
+    const size_t stride = integral.stride;
     for (int a = 0; a < kG; ++a) {
       if (!inside_y[a]) continue;
+      const uint32_t* r0 = data + iy[a] * stride;
+      const uint32_t* r1 = r0 + stride;
       for (int b = 0; b < kG; ++b) {
-        if (inside_x[b]) grid[a][b] = RelativeIntegral(integral, ref, gx[b], gy[a]);
+        if (!inside_x[b]) continue;
+        const int x = ix[b];
+        const double top =
+            static_cast<int32_t>(r0[x] - ref) + fx[b] * static_cast<int32_t>(r0[x + 1] - r0[x]);
+        const double bottom =
+            static_cast<int32_t>(r1[x] - ref) + fx[b] * static_cast<int32_t>(r1[x + 1] - r1[x]);
+        grid[a][b] = top + fy[a] * (bottom - top);
       }
     }
     const double inv_half_area = 1.0 / (8.0 * s * s);

@@ -20,15 +20,26 @@
 // the same intensity range, lobe geometry (OpenCV's rounding of the 9x9 pattern to larger sizes),
 // normalization and comparison, so "minHessian = 400" or "= 6000" from existing OpenCV code keeps
 // a comparable number of points, and cv::KeyPoint::response is the number OpenCV would report.
+// (The paper instead normalizes by the whole filter area, giving about 30x smaller numbers.)
+// Checked by reading OpenCV's source and by tests: a 7x7 square of contrast C yields exactly
+// response (98 C / 77)^2 at the 21x21 filter, and responses on textured images equal a
+// brute-force pixel-loop evaluation of OpenCV's formula. Count-affecting choices also follow
+// OpenCV: strict 3x3x3 maxima within an octave, interpolation rejected when the offset exceeds
+// one sample in x, y or scale, octave o sampled every 2^o pixels. Differences from OpenCV: the
+// refined `size` is not rounded to an integer, and a mask is tested at the keypoint's pixel.
 //
 // Orientation (section 4.1): Haar wavelet responses of side 4s in x and y are sampled on a grid of
 // step s inside a circle of radius 6s around the keypoint (s = 1.2 * size / 9), weighted by a
-// Gaussian of sigma 2s, and a window of angle pi/3 sliding around the circle picks the direction
-// with the largest summed response vector. U-SURF (`upright`) skips this and sets angle = -1.
+// Gaussian of sigma 2s, and a window of angle pi/3 sliding around the circle (in 1-degree steps)
+// picks the direction with the largest summed response vector. Wavelets are placed at sub-pixel
+// positions (bilinear interpolation of the integral image, which is exact for box integrals).
+// U-SURF (`upright`) skips this and sets angle = -1.
 //
 // Descriptor (section 4.2): a square window of side 20s, rotated to the orientation, is split into
 // 4x4 sub-regions; each contributes (sum dx, sum dy, sum |dx|, sum |dy|) of Haar responses of side
 // 2s sampled 5x5 times, weighted by a Gaussian of sigma 3.3s centred on the keypoint (64 values).
+// As in OpenCV, the rotated window is first resampled to 21x21 cells of side s (each the exact
+// mean over an s x s box, from the integral image) and the Haar responses are cell differences.
 // With `extended` the dx sums are split by the sign of dy and the dy sums by the sign of dx
 // (128 values). The vector is L2-normalized. The sign of the Laplacian (Dxx + Dyy) is stored in
 // cv::KeyPoint::class_id: +1 for a dark blob on a brighter background, -1 for a bright blob, so
@@ -37,6 +48,12 @@
 // Determinism: the work is split into a fixed set of tasks that does not depend on the thread
 // count, every task writes its own output, and results are merged in a fixed order, so keypoints
 // and descriptors are byte-identical for any `num_threads` and across runs of the same binary.
+// The hot loop has an AVX2 clone that performs the same IEEE operations (no FMA) as the baseline,
+// and atan2 is a fixed polynomial; cos/sin of the keypoint angle come from libm, so a different
+// libm or compiler (e.g. aarch64 with FMA contraction) may differ in the last bits.
+//
+// Cost: about 65 ms per 1600x1200 image for the scale space on one core, plus about 25 us per
+// keypoint (orientation and descriptor); OpenCV's SIFT takes 3-4x longer (bench/features/).
 #pragma once
 
 #include <opencv2/core.hpp>

@@ -128,7 +128,7 @@ TEST(Surf, TinyAndFlatImagesGiveNoKeypointsWithoutCrashing) {
 //   Dxx = (S_left - 2 S_mid + S_right) / 77 = 2 * 49 * C / 77 = 19600 / 77 for C = 200,
 // likewise Dyy, and det = (19600 / 77)^2 = 64793.4. The 15x15 (det = (56 C / 45)^2 = 61947) and
 // 27x27 ((98 C / 135)^2) filters respond less, so the blob is found in layer 2 (side 21) with
-// exactly this response. The paper's normalization by the whole filter area (441) would give 31x
+// exactly this response. The paper's normalization by the whole filter area (441) would give 33x
 // less; an unnormalized one 5929x more.
 cv::Mat SquareBlob(int value, int background, int cx, int cy) {
   cv::Mat img(96, 96, CV_8UC1, cv::Scalar(background));
