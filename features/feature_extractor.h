@@ -84,7 +84,7 @@ struct ImageFeatures {
   // Keypoints in OpenCV's pixel convention (centre of the top-left pixel at (0, 0)); add 0.5 when
   // writing to COLMAP or to a package (see colmap_convert.h). `size` is the diameter in pixels,
   // `angle` in degrees (-1 when not oriented), `response` the detector strength, `class_id` the
-  // sign of the Laplacian for SURF (+1/-1) and -1 otherwise.
+  // sign of the Laplacian for SURF (+1/-1), otherwise what the OpenCV detector sets (usually -1).
   std::vector<cv::KeyPoint> keypoints;
   // One row per keypoint, type DescriptorMatType(info.type), info.mat_cols columns.
   cv::Mat descriptors;

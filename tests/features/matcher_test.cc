@@ -8,6 +8,8 @@
 #include <opencv2/core/utility.hpp>
 #include <vector>
 
+#include "base/checksum.h"
+
 namespace helimap::features {
 namespace {
 
@@ -370,6 +372,63 @@ TEST(Matcher, CorruptOrTruncatedBlobsAreErrorsNotCrashes) {
                 .status()
                 .code(),
             StatusCode::kInvalidArgument);
+}
+
+// Rewrites the payload and header checksums of a blob (layout in docs/features.md) so that a
+// mutated payload reaches the structural validation instead of the checksum test.
+void Reseal(std::vector<uint8_t>* blob) {
+  const uint64_t payload = Xxh3_64(blob->data() + 80, blob->size() - 80);
+  for (int i = 0; i < 8; ++i) (*blob)[64 + i] = static_cast<uint8_t>(payload >> (8 * i));
+  const uint64_t header = Xxh3_64(blob->data(), 72);
+  for (int i = 0; i < 8; ++i) (*blob)[72 + i] = static_cast<uint8_t>(header >> (8 * i));
+}
+
+TEST(Matcher, ResealedGarbageIsRejectedOrSearchesSafely) {
+  for (const IndexCase& c : kIndexCases) {
+    SCOPED_TRACE(MatchAlgorithmName(c.algorithm));
+    const cv::Mat train = TrainFor(c.type, 200);
+    const cv::Mat queries = QueriesFor(c.type, train).rowRange(0, 20);
+    MatcherOptions o = WithAlgorithm(c.algorithm);
+    o.hierarchical_branching = 4;
+    o.hierarchical_leaf_size = 8;
+    o.lsh_tables = 2;
+    o.num_trees = 2;
+    auto built = Matcher::Build(train, c.type, o);
+    ASSERT_TRUE(built.ok());
+    const std::vector<uint8_t> blob = *built->SerializeIndex();
+    cv::RNG rng(1234);
+    int rejected = 0;
+    for (int trial = 0; trial < 400; ++trial) {
+      std::vector<uint8_t> bad = blob;
+      if (bad.size() <= 80) break;
+      // Overwrite 1-4 payload bytes with random values (structure fields, counts, indices).
+      const int edits = rng.uniform(1, 5);
+      for (int e = 0; e < edits; ++e) {
+        const size_t at =
+            80 + static_cast<size_t>(rng.uniform(0, static_cast<int>(bad.size() - 80)));
+        bad[at] = static_cast<uint8_t>(rng.uniform(0, 256));
+      }
+      Reseal(&bad);
+      auto loaded = Matcher::Load(bad, train, c.type, o);
+      if (!loaded.ok()) {
+        EXPECT_EQ(loaded.status().code(), StatusCode::kCorruption) << loaded.status().ToString();
+        ++rejected;
+        continue;
+      }
+      // Accepted (e.g. a changed split value): searching must stay in bounds.
+      auto knn = loaded->KnnSearch(queries, 2);
+      ASSERT_TRUE(knn.ok());
+      for (const auto& n : *knn) {
+        for (const Neighbor& nb : n) {
+          EXPECT_GE(nb.train_index, 0);
+          EXPECT_LT(nb.train_index, train.rows);
+        }
+      }
+    }
+    if (c.algorithm != MatchAlgorithm::kBruteForce) {
+      EXPECT_GT(rejected, 0);
+    }
+  }
 }
 
 // A train set of 1-D-like points e_i * value in 4 dimensions, so that distances are obvious.
