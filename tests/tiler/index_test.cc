@@ -1,0 +1,171 @@
+// Serialized per-tile indices give the same neighbours as freshly built ones, the codec round-trips
+// through its codebook, and compression keeps most of the matching recall.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cstring>
+
+#include "featuredb/package_reader.h"
+#include "featuredb/package_writer.h"
+#include "features/matcher.h"
+#include "tests/tiler/synthetic_map.h"
+#include "tiler/descriptor_codec.h"
+#include "tiler/tiler.h"
+
+namespace helimap::tiler {
+namespace {
+
+using featuredb::MapPackage;
+
+std::string TempFile(const std::string& name) {
+  return ::testing::TempDir() + "/tiler_index_" + std::to_string(getpid()) + "_" + name;
+}
+
+// Recall@1 of matching every track observation of a tile's landmarks against the tile (the
+// correct landmark must be the nearest neighbour), over all tiles.
+double TileRecall(const MapPackage& p) {
+  size_t hits = 0, total = 0;
+  std::unordered_map<uint32_t, size_t> image_index;
+  for (size_t i = 0; i < p.images.size(); ++i) image_index[p.images[i].image_id] = i;
+  for (const auto& tile : p.tiles) {
+    auto train = TileSearchMatrix(p.feature_config, tile);
+    EXPECT_TRUE(train.ok());
+    auto codec =
+        DescriptorCodec::Load(tile.descriptor_encoding, tile.codebook.data(), tile.codebook.size());
+    EXPECT_TRUE(codec.ok()) << codec.status().ToString();
+    features::MatcherOptions mo;
+    auto m = features::Matcher::Load(
+        tile.index_blob, *train, TileSearchType(p.feature_config, tile.descriptor_encoding), mo);
+    EXPECT_TRUE(m.ok()) << m.status().ToString();
+    cv::Mat queries(0, 64, CV_32F);
+    std::vector<int> expected;
+    for (size_t k = 0; k < tile.landmark_indices.size(); ++k) {
+      for (const auto& e : p.landmarks[tile.landmark_indices[k]].track) {
+        const auto& im = p.images[image_index[e.image_id]];
+        cv::Mat row(1, 64, CV_32F);
+        std::memcpy(row.data, im.descriptors.data() + e.keypoint_index * 256, 256);
+        queries.push_back(row);
+        expected.push_back(static_cast<int>(k));
+      }
+    }
+    cv::Mat encoded = queries;
+    if (codec->encoding() != "raw") encoded = *codec->Encode(queries);
+    auto knn = m->KnnSearch(encoded, 1);
+    EXPECT_TRUE(knn.ok());
+    for (size_t q = 0; q < expected.size(); ++q) {
+      hits += !(*knn)[q].empty() && (*knn)[q][0].train_index == expected[q];
+      ++total;
+    }
+  }
+  return total ? double(hits) / total : 0.0;
+}
+
+TEST(TilerIndex, SerializedIndicesGiveTheSameNeighboursAsFreshOnes) {
+  testing::SyntheticMapOptions so;
+  so.num_landmarks = 2000;
+  const MapPackage in = testing::MakeSyntheticMap(so);
+  for (const std::string compress : {"none", "pca24-u8"}) {
+    TilerOptions o;
+    o.codec = *ParseCompression(compress);
+    o.keypoints = KeypointPolicy::kAll;
+    auto tiled = BuildTiledPackage(in, o);
+    ASSERT_TRUE(tiled.ok()) << tiled.status().ToString();
+    const std::string path = TempFile(compress + ".hmap");
+    ASSERT_TRUE(featuredb::WritePackage(*tiled, path).ok());
+    auto reader = featuredb::PackageReader::Open(path);
+    ASSERT_TRUE(reader.ok()) << reader.status().ToString();
+    ASSERT_TRUE(reader->VerifyAll().ok());
+    ASSERT_EQ(reader->num_tiles(), tiled->tiles.size());
+    for (size_t t = 0; t < reader->num_tiles(); ++t) {
+      auto view = reader->Tile(t);
+      ASSERT_TRUE(view.ok());
+      EXPECT_EQ(view->index_kind, "flann_kdtree");
+      EXPECT_EQ(view->descriptor_encoding, compress == "none" ? "raw" : "pca24_u8");
+      const auto type =
+          TileSearchType(tiled->feature_config, std::string(view->descriptor_encoding));
+      const int rows = static_cast<int>(view->landmark_indices.size());
+      const int cols =
+          static_cast<int>(view->search_descriptors.size() /
+                           (rows * (type == features::DescriptorType::kFloat32 ? 4 : 1)));
+      // Zero-copy wrap of the mapped bytes, as a rover does.
+      const cv::Mat train(rows, cols, type == features::DescriptorType::kFloat32 ? CV_32F : CV_8U,
+                          const_cast<uint8_t*>(view->search_descriptors.data()));
+      features::MatcherOptions mo;
+      auto loaded = features::Matcher::Load(view->index_blob.data(), view->index_blob.size(), train,
+                                            type, mo);
+      ASSERT_TRUE(loaded.ok()) << loaded.status().ToString();
+      auto fresh = features::Matcher::Build(train, type, o.index);
+      ASSERT_TRUE(fresh.ok());
+      // Queries: the training rows perturbed.
+      cv::Mat queries = train.clone();
+      if (queries.type() == CV_32F) {
+        cv::Mat noise(queries.size(), CV_32F);
+        cv::randn(noise, 0, 0.02);
+        queries += noise;
+      }
+      auto a = loaded->KnnSearch(queries, 3);
+      auto b = fresh->KnnSearch(queries, 3);
+      ASSERT_TRUE(a.ok() && b.ok());
+      ASSERT_EQ(a->size(), b->size());
+      for (size_t q = 0; q < a->size(); ++q) {
+        ASSERT_EQ((*a)[q].size(), (*b)[q].size());
+        for (size_t k = 0; k < (*a)[q].size(); ++k) {
+          EXPECT_EQ((*a)[q][k].train_index, (*b)[q][k].train_index);
+          EXPECT_EQ((*a)[q][k].distance, (*b)[q][k].distance);
+        }
+      }
+    }
+    std::remove(path.c_str());
+  }
+}
+
+TEST(TilerIndex, CodecRoundTripsThroughItsCodebookAndRejectsCorruption) {
+  cv::Mat samples(500, 64, CV_32F);
+  cv::randn(samples, 0, 1);
+  for (const std::string name : {"u8", "pca16", "pca16_u8"}) {
+    auto options = ParseCompression(name);
+    ASSERT_TRUE(options.ok());
+    auto codec = DescriptorCodec::Train(samples, *options);
+    ASSERT_TRUE(codec.ok()) << codec.status().ToString();
+    EXPECT_EQ(codec->encoding(), name);
+    const auto book = codec->SerializeCodebook();
+    auto loaded = DescriptorCodec::Load(name, book.data(), book.size());
+    ASSERT_TRUE(loaded.ok()) << loaded.status().ToString();
+    const cv::Mat a = *codec->Encode(samples), b = *loaded->Encode(samples);
+    EXPECT_EQ(cv::norm(a, b, cv::NORM_INF), 0.0);
+    EXPECT_EQ(a.cols, name == "u8" ? 64 : 16);
+    auto corrupt = book;
+    corrupt[20] ^= 1;
+    EXPECT_EQ(DescriptorCodec::Load(name, corrupt.data(), corrupt.size()).status().code(),
+              StatusCode::kCorruption);
+    EXPECT_EQ(DescriptorCodec::Load(name, book.data(), book.size() - 1).status().code(),
+              StatusCode::kCorruption);
+  }
+  EXPECT_FALSE(ParseCompression("pca").ok());
+  EXPECT_FALSE(ParseCompression("zip").ok());
+  EXPECT_EQ(ParseCompression("pca32-u8")->EncodingName(), "pca32_u8");
+}
+
+TEST(TilerIndex, CompressionKeepsMostOfTheRawRecall) {
+  testing::SyntheticMapOptions so;
+  so.num_landmarks = 2000;
+  const MapPackage in = testing::MakeSyntheticMap(so);
+  TilerOptions o;
+  o.keypoints = KeypointPolicy::kAll;
+  o.index.checks = 256;
+  auto raw = BuildTiledPackage(in, o);
+  ASSERT_TRUE(raw.ok());
+  o.codec = *ParseCompression("pca24-u8");
+  auto small = BuildTiledPackage(in, o);
+  ASSERT_TRUE(small.ok());
+  const double r_raw = TileRecall(*raw), r_small = TileRecall(*small);
+  EXPECT_GT(r_raw, 0.9);
+  EXPECT_GE(r_small, 0.95 * r_raw) << "raw " << r_raw << " pca24_u8 " << r_small;
+  size_t raw_bytes = 0, small_bytes = 0;
+  for (const auto& t : raw->tiles) raw_bytes += t.search_descriptors.size();
+  for (const auto& t : small->tiles) small_bytes += t.search_descriptors.size();
+  EXPECT_EQ(raw_bytes, small_bytes * 256 / 24);
+}
+
+}  // namespace
+}  // namespace helimap::tiler
