@@ -127,11 +127,22 @@ struct DescriptorSet {
   const uint8_t* Row(int i) const { return mat.ptr<uint8_t>(i); }
 };
 
+// Eight independent partial sums in a fixed order: IEEE-exact and identical on every machine (no
+// -ffast-math reassociation), yet vectorizable by the compiler.
 float L2SquaredFloat(const uint8_t* a, const uint8_t* b, int cols) {
   const float* x = reinterpret_cast<const float*>(a);
   const float* y = reinterpret_cast<const float*>(b);
-  float sum = 0.0f;
-  for (int i = 0; i < cols; ++i) {
+  float lane[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+  int i = 0;
+  for (; i + 8 <= cols; i += 8) {
+    for (int k = 0; k < 8; ++k) {
+      const float d = x[i + k] - y[i + k];
+      lane[k] += d * d;
+    }
+  }
+  float sum =
+      ((lane[0] + lane[1]) + (lane[2] + lane[3])) + ((lane[4] + lane[5]) + (lane[6] + lane[7]));
+  for (; i < cols; ++i) {
     const float d = x[i] - y[i];
     sum += d * d;
   }
@@ -736,6 +747,34 @@ class LshIndex final : public NnIndex {
     std::vector<uint32_t> keys;  // Distinct keys, increasing.
     std::vector<uint32_t> offsets;  // keys.size() + 1 offsets into ids, non-decreasing, 0..rows.
     std::vector<int32_t> ids;       // Rows grouped by key, increasing within a bucket.
+    // Open-addressing lookup key -> bucket, derived from `keys` in O(buckets) after building or
+    // loading (not serialized). Slots hold bucket + 1, 0 = empty.
+    std::vector<uint32_t> slots;
+    uint32_t slot_mask = 0;
+
+    static uint32_t Hash(uint32_t key) {
+      uint32_t h = key * 0x9E3779B1u;
+      return h ^ (h >> 16);
+    }
+    void MakeLookup() {
+      size_t capacity = 16;
+      while (capacity < 2 * keys.size()) capacity *= 2;
+      slots.assign(capacity, 0);
+      slot_mask = static_cast<uint32_t>(capacity - 1);
+      for (size_t b = 0; b < keys.size(); ++b) {
+        uint32_t s = Hash(keys[b]) & slot_mask;
+        while (slots[s] != 0) s = (s + 1) & slot_mask;
+        slots[s] = static_cast<uint32_t>(b + 1);
+      }
+    }
+    // The bucket of `key`, or -1.
+    int64_t Find(uint32_t key) const {
+      for (uint32_t s = Hash(key) & slot_mask;; s = (s + 1) & slot_mask) {
+        const uint32_t v = slots[s];
+        if (v == 0) return -1;
+        if (keys[v - 1] == key) return static_cast<int64_t>(v - 1);
+      }
+    }
   };
 
   static std::unique_ptr<LshIndex> Build(const DescriptorSet& data, int num_tables, int key_bits,
@@ -770,6 +809,7 @@ class LshIndex final : public NnIndex {
       table.offsets.push_back(static_cast<uint32_t>(entries.size()));
     }
     index->MakeMasks();
+    for (Table& table : index->tables_) table.MakeLookup();
     return index;
   }
 
@@ -822,6 +862,7 @@ class LshIndex final : public NnIndex {
       if (!ValidIds(table.ids, static_cast<int>(rows))) return Invalid("LSH row out of range");
     }
     index->MakeMasks();
+    for (Table& table : index->tables_) table.MakeLookup();
     return index;
   }
 
@@ -844,10 +885,9 @@ class LshIndex final : public NnIndex {
     for (const Table& table : tables_) {
       const uint32_t key = Key(table, query);
       for (uint32_t mask : masks_) {
-        const uint32_t probe = key ^ mask;
-        const auto it = std::lower_bound(table.keys.begin(), table.keys.end(), probe);
-        if (it == table.keys.end() || *it != probe) continue;
-        const size_t bucket = static_cast<size_t>(it - table.keys.begin());
+        const int64_t found = table.Find(key ^ mask);
+        if (found < 0) continue;
+        const size_t bucket = static_cast<size_t>(found);
         for (uint32_t j = table.offsets[bucket]; j < table.offsets[bucket + 1]; ++j) {
           const int row = table.ids[j];
           if (!scratch->Visit(row)) continue;
