@@ -527,22 +527,11 @@ double Atan2(double y, double x) {
   return r;
 }
 
-// Interpolates the integral image at real coordinates (integral-image frame, inside [0, W] x
-// [0, H]) relative to the entry `ref`. The integral image of a piecewise-constant image is exactly
-// bilinear inside each cell, so box sums from such values are exact area integrals of boxes with
-// real-valued corners. Subtracting a nearby entry cancels the 32-bit wrap-around, provided the
-// true difference fits in 31 bits (callers check FitsRelative()).
-inline double RelativeIntegral(const IntegralImage& integral, uint32_t ref, double x, double y) {
-  const int ix = std::min(static_cast<int>(x), integral.width - 1);
-  const int iy = std::min(static_cast<int>(y), integral.height - 1);
-  const double fx = x - ix, fy = y - iy;
-  const uint32_t* p = integral.data.data() + static_cast<size_t>(iy) * integral.stride + ix;
-  const double v00 = static_cast<int32_t>(p[0] - ref), v01 = static_cast<int32_t>(p[1] - ref);
-  const double v10 = static_cast<int32_t>(p[integral.stride] - ref);
-  const double v11 = static_cast<int32_t>(p[integral.stride + 1] - ref);
-  return (1.0 - fy) * (v00 + fx * (v01 - v00)) + fy * (v10 + fx * (v11 - v10));
-}
-
+// Sub-pixel box integrals. The integral image of a piecewise-constant image is exactly bilinear
+// inside each cell, so interpolating it bilinearly at real coordinates gives exact area integrals
+// of boxes with real-valued corners. Entries are taken relative to a nearby entry `ref`
+// ((int32)(I - ref)), which cancels the 32-bit wrap-around provided the true difference fits in
+// 31 bits; callers check that with FitsRelative() and otherwise use exact integer boxes.
 // True if integral values within a square of side `extent` pixels differ by less than 2^31:
 // I(x, y) - I(x', y') <= 255 * (H * |x - x'| + W * |y - y'|).
 bool FitsRelative(const IntegralImage& integral, double extent) {
@@ -730,7 +719,7 @@ void Describe(const IntegralImage& integral, double cx, double cy, double s, dou
   const double cos_a = std::cos(angle_rad), sin_a = std::sin(angle_rad);
   const double c = kPatchSize / 2.0;
   // Fast path: the whole window (radius < 10 sqrt(2) s + s) inside the image, and differences of
-  // integral entries within one box small enough for RelativeIntegral(); else BoxMean().
+  // integral entries within one box small enough (FitsRelative); else BoxMean().
   const double reach = 15.2 * s + 1.0;
   const bool fast = cx - reach >= 0 && cy - reach >= 0 && cx + reach <= integral.width - 1 &&
                     cy + reach <= integral.height - 1 && FitsRelative(integral, s + 1.0);
@@ -753,7 +742,7 @@ void Describe(const IntegralImage& integral, double cx, double cy, double s, dou
         const uint32_t* r0 = data + iy0 * stride;
         const uint32_t* r1 = data + iy1 * stride;
         const uint32_t ref = r0[ix0];
-        // Integral entries relative to `ref` (see RelativeIntegral), interpolated along x on the
+        // Integral entries relative to `ref` (see FitsRelative), interpolated along x on the
         // four rows iy0, iy0 + 1, iy1, iy1 + 1, then along y.
         auto h = [ref](const uint32_t* row, int ix, double f) {
           const double a = static_cast<int32_t>(row[ix] - ref);

@@ -6,6 +6,9 @@
 // matches after rotating the image by 30 degrees and scaling it by 0.7: nearest-neighbour
 // matching with Lowe's ratio test (0.8; L2 for float descriptors, Hamming for binary ones), a match
 // being correct when it lands within 3 pixels of the true transformed position. Prints a table.
+// Methods: surf-T = in-house SURF at hessian_threshold T ("s": matching restricted to equal signs
+// of the Laplacian, as SURF intends), u-surf = upright SURF, OpenCV SIFT / ORB (5000 features) /
+// AKAZE with default parameters.
 
 #include <algorithm>
 #include <chrono>
@@ -74,7 +77,8 @@ double WallSeconds() {
 
 struct Method {
   std::string name;
-  int norm;  // cv::NORM_L2 or cv::NORM_HAMMING.
+  int norm;                     // cv::NORM_L2 or cv::NORM_HAMMING.
+  bool laplacian_sign = false;  // Match only keypoints of equal class_id (SURF's contrast sign).
   // Detects and describes with `threads` threads (1 or 2).
   std::function<void(const cv::Mat&, int, std::vector<cv::KeyPoint>*, cv::Mat*)> run;
 };
@@ -98,24 +102,34 @@ std::vector<Method> Methods() {
       f->detectAndCompute(img, cv::noArray(), *k, *d);
     };
   };
-  m.push_back({"surf-400", cv::NORM_L2, surf(400.0, false)});
-  m.push_back({"surf-6000", cv::NORM_L2, surf(6000.0, false)});
-  m.push_back({"u-surf-400", cv::NORM_L2, surf(400.0, true)});
-  m.push_back({"sift", cv::NORM_L2, opencv(cv::SIFT::create())});
-  m.push_back({"orb-5000", cv::NORM_HAMMING, opencv(cv::ORB::create(5000))});
-  m.push_back({"akaze", cv::NORM_HAMMING, opencv(cv::AKAZE::create())});
+  m.push_back({"surf-400", cv::NORM_L2, false, surf(400.0, false)});
+  m.push_back({"surf-400s", cv::NORM_L2, true, surf(400.0, false)});
+  m.push_back({"surf-100s", cv::NORM_L2, true, surf(100.0, false)});
+  m.push_back({"surf-6000", cv::NORM_L2, false, surf(6000.0, false)});
+  m.push_back({"u-surf-400", cv::NORM_L2, false, surf(400.0, true)});
+  m.push_back({"sift", cv::NORM_L2, false, opencv(cv::SIFT::create())});
+  m.push_back({"orb-5000", cv::NORM_HAMMING, false, opencv(cv::ORB::create(5000))});
+  m.push_back({"akaze", cv::NORM_HAMMING, false, opencv(cv::AKAZE::create())});
   return m;
 }
 
 // Correct ratio-test matches from image 1 to image 2 = affine(image 1); also the match count.
 void CountCorrect(const std::vector<cv::KeyPoint>& k1, const cv::Mat& d1,
                   const std::vector<cv::KeyPoint>& k2, const cv::Mat& d2, int norm,
-                  const cv::Matx23d& a, int* correct, int* total) {
+                  bool laplacian_sign, const cv::Matx23d& a, int* correct, int* total) {
   *correct = *total = 0;
   if (k1.empty() || k2.size() < 2) return;
   cv::BFMatcher matcher(norm);
   std::vector<std::vector<cv::DMatch>> knn;
-  matcher.knnMatch(d1, d2, knn, 2);
+  cv::Mat mask;
+  if (laplacian_sign) {
+    mask.create(static_cast<int>(k1.size()), static_cast<int>(k2.size()), CV_8U);
+    for (int i = 0; i < mask.rows; ++i) {
+      uint8_t* row = mask.ptr<uint8_t>(i);
+      for (int j = 0; j < mask.cols; ++j) row[j] = k1[i].class_id == k2[j].class_id ? 1 : 0;
+    }
+  }
+  matcher.knnMatch(d1, d2, knn, 2, mask);
   for (const auto& m : knn) {
     if (m.size() < 2 || m[0].distance >= 0.8f * m[1].distance) continue;
     ++*total;
@@ -201,7 +215,7 @@ int Main(int argc, char** argv) {
                          cv::BORDER_CONSTANT);
           method.run(rotated, 2, &k2, &d2);
           int ok = 0, total = 0;
-          CountCorrect(k1, d1, k2, d2, method.norm, rot, &ok, &total);
+          CountCorrect(k1, d1, k2, d2, method.norm, method.laplacian_sign, rot, &ok, &total);
           row.rot_correct += ok;
           row.rot_total += total;
           // Scale by 0.7 (pixel-centre convention of cv::resize).
@@ -210,7 +224,7 @@ int Main(int argc, char** argv) {
           cv::resize(img, scaled, cv::Size(), f, f, cv::INTER_AREA);
           const cv::Matx23d sc(f, 0, 0.5 * f - 0.5, 0, f, 0.5 * f - 0.5);
           method.run(scaled, 2, &k2, &d2);
-          CountCorrect(k1, d1, k2, d2, method.norm, sc, &ok, &total);
+          CountCorrect(k1, d1, k2, d2, method.norm, method.laplacian_sign, sc, &ok, &total);
           row.scale_correct += ok;
           row.scale_total += total;
           ++row.images;

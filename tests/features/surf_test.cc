@@ -172,6 +172,32 @@ TEST(Surf, ResponseOfASquareBlobIsOpenCvsNormalizedDeterminant) {
   }
 }
 
+// Integral sums are kept modulo 2^32. Near the bottom-right corner of a bright 4200x4200 image
+// they exceed 2^32 (255 * 4200^2 = 4.5e9), where the blob must still get exactly its predicted
+// response and the same descriptor as in a small image.
+TEST(Surf, ExactBeyondThirtyTwoBitIntegralSums) {
+  const double predicted = (19600.0 / 77.0) * (19600.0 / 77.0);
+  cv::Mat big(4200, 4200, CV_8UC1, cv::Scalar(255));
+  SquareBlob(55, 255, 47, 45).copyTo(big(cv::Rect(4200 - 96, 4200 - 96, 96, 96)));
+  SurfOptions o = DefaultsWithThreshold(1000.0);
+  o.num_octaves = 1;
+  std::vector<cv::KeyPoint> kps_big, kps_small;
+  cv::Mat desc_big, desc_small;
+  ASSERT_TRUE(DetectAndComputeSurf(big, o, &kps_big, &desc_big).ok());
+  ASSERT_TRUE(DetectAndComputeSurf(SquareBlob(55, 255, 47, 45), o, &kps_small, &desc_small).ok());
+  const cv::Point2f offset(4200 - 96, 4200 - 96);
+  const cv::KeyPoint* kb = FindNear(kps_big, cv::Point2f(47.f, 45.f) + offset, 0.5f);
+  const cv::KeyPoint* ks = FindNear(kps_small, cv::Point2f(47.f, 45.f), 0.5f);
+  ASSERT_NE(kb, nullptr);
+  ASSERT_NE(ks, nullptr);
+  EXPECT_NEAR(kb->response, predicted, predicted * 1e-5);
+  EXPECT_EQ(kb->size, ks->size);
+  EXPECT_NEAR(kb->angle, ks->angle, 1e-3);
+  const int ib = static_cast<int>(kb - kps_big.data()),
+            is = static_cast<int>(ks - kps_small.data());
+  EXPECT_LT(cv::norm(desc_big.row(ib), desc_small.row(is)), 1e-4);
+}
+
 // Brute-force reference of OpenCV's response for the filter of side `size` whose top-left pixel is
 // (x0, y0): every lobe summed pixel by pixel, divided by its own area.
 double ReferenceDet(const cv::Mat& img, int size, int x0, int y0) {
