@@ -287,4 +287,9 @@ Expected<FeatureExtractor::Options> FromFeatureConfig(const featuredb::FeatureCo
   return options;
 }
 
+Expected<FeatureExtractor> MakeExtractorFromConfig(const featuredb::FeatureConfig& config) {
+  HELIMAP_ASSIGN_OR_RETURN(FeatureExtractor::Options options, FromFeatureConfig(config));
+  return FeatureExtractor(options);
+}
+
 }  // namespace helimap::features

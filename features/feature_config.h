@@ -36,6 +36,10 @@ featuredb::FeatureConfig ToFeatureConfig(const FeatureExtractor::Options& option
 // Rebuilds the options stored by ToFeatureConfig(); see the header comment for the errors.
 Expected<FeatureExtractor::Options> FromFeatureConfig(const featuredb::FeatureConfig& config);
 
+// FromFeatureConfig() followed by the FeatureExtractor constructor: what the rover calls on a
+// freshly opened package.
+Expected<FeatureExtractor> MakeExtractorFromConfig(const featuredb::FeatureConfig& config);
+
 // The package's descriptor element type for ours, and back (same three kinds).
 featuredb::DescriptorType ToPackageDescriptorType(DescriptorType type);
 DescriptorType FromPackageDescriptorType(featuredb::DescriptorType type);

@@ -159,7 +159,10 @@ TEST(FeatureConfig, RoundTripsThroughAPackageAndRebuildsAnIdenticalExtractor) {
   auto rover_options = FromFeatureConfig(reader->feature_config());
   ASSERT_TRUE(rover_options.ok()) << rover_options.status().ToString();
   ExpectSameOptions(o, *rover_options);
-  const FeatureExtractor rover_side(*rover_options);
+  auto made = MakeExtractorFromConfig(reader->feature_config());
+  ASSERT_TRUE(made.ok()) << made.status().ToString();
+  ExpectSameOptions(o, made->options());
+  const FeatureExtractor& rover_side = *made;
   auto rover_features = rover_side.Extract(image);
   ASSERT_TRUE(rover_features.ok());
   EXPECT_TRUE(SameFeatures(*map_features, *rover_features));
