@@ -59,39 +59,40 @@ Status RenameInto(const std::string& tmp, const std::string& path) {
 Expected<int> WriteTiledTiff(const Orthomosaic& mosaic, const std::string& path) {
   if (mosaic.bgr.empty()) return Status::InvalidArgument(path + ": empty orthomosaic");
   const std::string tmp = TempPath(path);
-  cv::Mat level = Rgba(mosaic);
-  auto out = OIIO::ImageOutput::create("tiff");
-  if (!out) return Status::Internal("OpenImageIO has no TIFF writer");
-  if (!out->supports("mipmap") || !out->supports("tiles")) {
-    return Status::Unsupported("OpenImageIO's TIFF writer lacks tiles or MIP-maps");
-  }
-  int levels = 0;
-  while (true) {
-    OIIO::ImageSpec spec(level.cols, level.rows, 4, OIIO::TypeDesc::UINT8);
-    spec.tile_width = spec.tile_height = 256;
-    spec.alpha_channel = 3;
-    spec.attribute("compression", "zip");
-    spec.attribute("Software", "helimap tiler");
-    spec.attribute("helimap:gsd_m", static_cast<float>(mosaic.gsd_m * (1 << levels)));
-    const bool ok = levels == 0 ? out->open(tmp, spec, OIIO::ImageOutput::Create)
-                                : out->open(tmp, spec, OIIO::ImageOutput::AppendMIPLevel);
-    if (!ok || !out->write_image(OIIO::TypeDesc::UINT8, level.data)) {
-      const std::string err = out->geterror();
-      out->close();
-      std::remove(tmp.c_str());
-      return Status::IoError(path + ": writing the TIFF failed: " + err);
-    }
-    ++levels;
-    if (level.cols <= 256 && level.rows <= 256) break;
-    cv::Mat half;
-    cv::resize(level, half,
-               cv::Size(std::max(1, (level.cols + 1) / 2), std::max(1, (level.rows + 1) / 2)), 0, 0,
-               cv::INTER_AREA);
-    level = half;
-  }
-  if (!out->close()) {
+  const cv::Mat rgba = Rgba(mosaic);
+  // OpenImageIO's TIFF writer has no AppendMIPLevel here; make_texture() (maketx) writes the
+  // tiled MIP chain as TIFF subfiles, each level half the previous one (box filter).
+  OIIO::ImageSpec in_spec(rgba.cols, rgba.rows, 4, OIIO::TypeDesc::UINT8);
+  in_spec.alpha_channel = 3;
+  OIIO::ImageBuf src(in_spec, const_cast<uint8_t*>(rgba.ptr<uint8_t>()));
+  OIIO::ImageSpec config;
+  config.tile_width = config.tile_height = 256;
+  config.tile_depth = 1;
+  config.attribute("compression", "zip");
+  config.attribute("maketx:filtername", "box");
+  config.attribute("maketx:fileformatname", "tiff");
+  config.attribute("maketx:highlightcomp", 0);
+  config.attribute("maketx:updatemode", 0);
+  config.attribute("maketx:constant_color_detect", 0);
+  config.attribute("maketx:opaque_detect", 0);
+  config.attribute("Software", "helimap tiler");
+  config.attribute("ImageDescription",
+                   "helimap orthomosaic, gsd_m=" + std::to_string(mosaic.gsd_m));
+  std::ostringstream log;
+  if (!OIIO::ImageBufAlgo::make_texture(OIIO::ImageBufAlgo::MakeTxTexture, src, tmp, config,
+                                        &log)) {
     std::remove(tmp.c_str());
-    return Status::IoError(path + ": closing the TIFF failed");
+    return Status::IoError(path + ": writing the tiled TIFF failed: " + OIIO::geterror() + " " +
+                           log.str());
+  }
+  int levels = 1;
+  for (int w = std::max(rgba.cols, rgba.rows); w > 1; w = (w + 1) / 2) ++levels;
+  auto check = OIIO::ImageInput::open(tmp);
+  if (check) {
+    int n = 0;
+    while (check->seek_subimage(0, n)) ++n;
+    levels = n;
+    check->close();
   }
   HELIMAP_RETURN_IF_ERROR(RenameInto(tmp, path));
   return levels;
