@@ -341,11 +341,28 @@ void FindMaximaRows(const IntegralImage& integral, const Octave& oct, const floa
   const int size = layer.filter.size;
   const int ds = size - below.filter.size;
   const int step = oct.step;
+  if (c_lo > c_hi) return;
+  // Candidates of a row are flagged by a branch-free (vectorizable) pass over the threshold and
+  // the four in-layer neighbours, which reject most cells; only flagged cells take the branchy
+  // full test, so the unpredictable branches run on a few percent of the cells.
+  thread_local std::vector<uint8_t> flags;
+  flags.resize(static_cast<size_t>(c_hi - c_lo + 1));
   for (int r = r0; r < r1; ++r) {
     const size_t row = static_cast<size_t>(r - row_offset) * gw;
+    {
+      const float* mid = d1 + row;
+      const float* up = mid - gw;
+      const float* down = mid + gw;
+      uint8_t* flag = flags.data();
+      for (int c = c_lo; c <= c_hi; ++c) {
+        const float v = mid[c];
+        flag[c - c_lo] = static_cast<uint8_t>((v > threshold) & (v > mid[c - 1]) &
+                                              (v > mid[c + 1]) & (v > up[c]) & (v > down[c]));
+      }
+    }
     for (int c = c_lo; c <= c_hi; ++c) {
+      if (!flags[c - c_lo]) continue;
       const float v = d1[row + c];
-      if (!(v > threshold)) continue;
       float n[3][9];
       const float* planes[3] = {d0, d1, d2};
       bool is_max = true;
