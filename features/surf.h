@@ -52,7 +52,7 @@
 // and atan2 is a fixed polynomial; cos/sin of the keypoint angle come from libm, so a different
 // libm or compiler (e.g. aarch64 with FMA contraction) may differ in the last bits.
 //
-// Cost: about 65 ms per 1600x1200 image for the scale space on one core, plus about 25 us per
+// Cost: about 65 ms per 1600x1200 image for the scale space on one core, plus about 20 us per
 // keypoint (orientation and descriptor); OpenCV's SIFT takes 3-4x longer (bench/features/).
 #pragma once
 
