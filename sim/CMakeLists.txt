@@ -6,8 +6,7 @@ helimap_add_library(helimap_sim
   SRCS ${_sim_srcs}
   DEPS helimap_base ${OpenCV_LIBS} Eigen3::Eigen
   PRIVATE_DEPS nlohmann_json::nlohmann_json)
-foreach(cli simulate evaluate)
-  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${cli}_main.cc)
-    helimap_add_executable(${cli} SRCS ${cli}_main.cc DEPS helimap_sim nlohmann_json::nlohmann_json)
-  endif()
-endforeach()
+helimap_add_executable(simulate SRCS simulate_main.cc DEPS helimap_sim nlohmann_json::nlohmann_json)
+# evaluate reads map packages (--map) to align their frame to the world.
+helimap_add_executable(evaluate SRCS evaluate_main.cc
+  DEPS helimap_sim helimap_featuredb nlohmann_json::nlohmann_json)

@@ -1,5 +1,6 @@
 #include "sim/evaluate.h"
 
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -546,6 +547,60 @@ std::string EvaluationToHtml(const EvaluationResult& r, const std::string& title
   }
   os << "</body></html>\n";
   return os.str();
+}
+
+Expected<MapAlignment> AlignMapToTruth(
+    const GroundTruth& truth,
+    const std::vector<std::pair<std::string, Eigen::Vector3d>>& map_centres) {
+  std::vector<Eigen::Vector3d> src, dst;
+  for (const auto& [name, centre] : map_centres) {
+    const std::string base = name.substr(name.find_last_of('/') + 1);
+    for (const TruthFrame& f : truth.aerial) {
+      if (f.name.substr(f.name.find_last_of('/') + 1) == base) {
+        src.push_back(centre);
+        dst.emplace_back(f.x_m, f.y_m, f.z_m);
+        break;
+      }
+    }
+  }
+  if (src.size() < 3) {
+    return Status::FailedPrecondition(
+        truth.dir + ": only " + std::to_string(src.size()) +
+        " map images match the scene's aerial stills by name; need 3 to align the map");
+  }
+  Eigen::Matrix3Xd a(3, src.size()), b(3, src.size());
+  for (size_t i = 0; i < src.size(); ++i) {
+    a.col(static_cast<Eigen::Index>(i)) = src[i];
+    b.col(static_cast<Eigen::Index>(i)) = dst[i];
+  }
+  const Eigen::Matrix4d T = Eigen::umeyama(a, b, /*with_scaling=*/true);
+  MapAlignment out;
+  const Eigen::Matrix3d sR = T.topLeftCorner<3, 3>();
+  out.scale = std::cbrt(sR.determinant());
+  out.R = sR / out.scale;
+  out.t = T.topRightCorner<3, 1>();
+  out.num_images = static_cast<int>(src.size());
+  double sq = 0.0;
+  for (size_t i = 0; i < src.size(); ++i) {
+    sq += (out.scale * out.R * src[i] + out.t - dst[i]).squaredNorm();
+  }
+  out.rms_m = std::sqrt(sq / static_cast<double>(src.size()));
+  out.yaw_rad = std::atan2(out.R(1, 0), out.R(0, 0));
+  return out;
+}
+
+void ApplyAlignment(const MapAlignment& alignment, std::vector<PoseEstimate>* estimates) {
+  for (PoseEstimate& e : *estimates) {
+    const double z = std::isnan(e.z_m) ? 0.0 : e.z_m;
+    const Eigen::Vector3d w =
+        alignment.scale * alignment.R * Eigen::Vector3d(e.x_m, e.y_m, z) + alignment.t;
+    e.x_m = w.x();
+    e.y_m = w.y();
+    if (!std::isnan(e.z_m)) e.z_m = w.z();
+    if (!std::isnan(e.heading_rad)) {
+      e.heading_rad = std::remainder(e.heading_rad + alignment.yaw_rad, 2.0 * M_PI);
+    }
+  }
 }
 
 }  // namespace sim

@@ -17,6 +17,7 @@
 // has one, heading error < A.
 #pragma once
 
+#include <Eigen/Core>
 #include <limits>
 #include <opencv2/core.hpp>
 #include <string>
@@ -102,6 +103,31 @@ struct EvaluationResult {
 Expected<EvaluationResult> Evaluate(const GroundTruth& truth,
                                     const std::vector<PoseEstimate>& estimates,
                                     const EvaluationOptions& options);
+
+// The similarity x_world = scale * R * x_map + t from a map's frame to the scene's world frame.
+// A localizer estimates poses in its map's frame; to score them against the simulator's truth the
+// map frame is first aligned to the world through the map's aerial camera centres, whose true
+// positions the scene knows. This is the standard evaluation alignment of SfM benchmarks: it
+// removes the map's gauge (or its geo-registration error) and leaves the localizer's own error.
+struct MapAlignment {
+  double scale = 1.0;                               // Dimensionless.
+  Eigen::Matrix3d R = Eigen::Matrix3d::Identity();  // Rotation world_from_map.
+  Eigen::Vector3d t = Eigen::Vector3d::Zero();      // Translation, world metres.
+  int num_images = 0;                               // Aerial images matched by name.
+  double rms_m = 0.0;    // RMS distance of the aligned map centres to the true ones, metres.
+  double yaw_rad = 0.0;  // Rotation of the map's x axis about world z, for headings.
+};
+
+// Estimates world_from_map by least squares (Umeyama) from map-frame camera centres of aerial
+// images, matched by image name to the truth's aerial stills (a name may carry a directory).
+// FailedPrecondition with fewer than 3 matches.
+Expected<MapAlignment> AlignMapToTruth(
+    const GroundTruth& truth,
+    const std::vector<std::pair<std::string, Eigen::Vector3d>>& map_centres);
+
+// Maps estimates from the map frame to the world frame: positions (z when present) and headings
+// (rotated by the alignment's yaw).
+void ApplyAlignment(const MapAlignment& alignment, std::vector<PoseEstimate>* estimates);
 
 // Percentile p in [0, 100] of `values` with linear interpolation; NaN if empty.
 double Percentile(std::vector<double> values, double p);

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <Eigen/Geometry>
 #include <cmath>
 #include <filesystem>
 
@@ -160,3 +161,59 @@ TEST(SimEvaluate, CliPrintsFiguresAndWritesPlot) {
 
 }  // namespace
 }  // namespace helimap::sim
+
+namespace helimap {
+namespace sim {
+namespace {
+
+// A map frame that differs from the world by a known similarity is aligned back exactly, and
+// estimates made in the map frame score as if made in the world.
+TEST(SimEvaluate, AlignsAMapFrameToTheWorld) {
+  GroundTruth truth;
+  truth.dir = "scene";
+  const double kScale = 0.37, kYaw = 0.8;
+  const Eigen::Matrix3d R_map_from_world =
+      Eigen::AngleAxisd(kYaw, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  const Eigen::Vector3d t_map_from_world(4.0, -2.0, 1.5);
+  std::vector<std::pair<std::string, Eigen::Vector3d>> centres;
+  for (int i = 0; i < 6; ++i) {
+    TruthFrame f;
+    f.name = "00000" + std::to_string(i) + ".png";
+    f.aerial = true;
+    f.x_m = 1.0 + i;
+    f.y_m = 2.0 * (i % 2);
+    f.z_m = 5.0 + 0.1 * i;
+    truth.aerial.push_back(f);
+    const Eigen::Vector3d map =
+        kScale * R_map_from_world * Eigen::Vector3d(f.x_m, f.y_m, f.z_m) + t_map_from_world;
+    centres.emplace_back("images/" + f.name, map);
+  }
+  auto alignment = AlignMapToTruth(truth, centres);
+  ASSERT_TRUE(alignment.ok()) << alignment.status().ToString();
+  EXPECT_EQ(alignment->num_images, 6);
+  EXPECT_NEAR(alignment->scale, 1.0 / kScale, 1e-9);
+  EXPECT_NEAR(alignment->yaw_rad, -kYaw, 1e-9);
+  EXPECT_LT(alignment->rms_m, 1e-9);
+
+  // A rover estimate at world (3, 1) heading 0.1 rad, expressed in the map frame.
+  const Eigen::Vector3d map_pt =
+      kScale * R_map_from_world * Eigen::Vector3d(3.0, 1.0, 0.0) + t_map_from_world;
+  std::vector<PoseEstimate> estimates(1);
+  estimates[0].key = "0";
+  estimates[0].x_m = map_pt.x();
+  estimates[0].y_m = map_pt.y();
+  estimates[0].heading_rad = 0.1 + kYaw;
+  ApplyAlignment(*alignment, &estimates);
+  EXPECT_NEAR(estimates[0].x_m, 3.0, 1e-9);
+  EXPECT_NEAR(estimates[0].y_m, 1.0, 1e-9);
+  EXPECT_NEAR(estimates[0].heading_rad, 0.1, 1e-9);
+
+  // Too few images matched by name is a clear error.
+  centres.resize(2);
+  auto too_few = AlignMapToTruth(truth, centres);
+  EXPECT_EQ(too_few.status().code(), StatusCode::kFailedPrecondition);
+}
+
+}  // namespace
+}  // namespace sim
+}  // namespace helimap
