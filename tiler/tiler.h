@@ -26,13 +26,18 @@
 
 #include "base/status.h"
 #include "featuredb/map_data.h"
+#include "features/descriptor_codec.h"
 #include "features/matcher.h"
-#include "tiler/descriptor_codec.h"
 #include "tiler/elevation.h"
 #include "tiler/summarize.h"
 #include "tiler/tiling.h"
 
 namespace helimap::tiler {
+
+// The descriptor codec lives in features/ so that the rover can decode tiles without the tiler.
+using features::CodecOptions;
+using features::DescriptorCodec;
+using features::ParseCompression;
 
 // Which image keypoints the tiled package keeps.
 enum class KeypointPolicy {

@@ -7,9 +7,9 @@
 
 #include "featuredb/package_reader.h"
 #include "featuredb/package_writer.h"
+#include "features/descriptor_codec.h"
 #include "features/matcher.h"
 #include "tests/tiler/synthetic_map.h"
-#include "tiler/descriptor_codec.h"
 #include "tiler/tiler.h"
 
 namespace helimap::tiler {

@@ -1,4 +1,4 @@
-#include "tiler/descriptor_codec.h"
+#include "features/descriptor_codec.h"
 
 #include <algorithm>
 #include <cmath>
@@ -7,7 +7,7 @@
 
 #include "base/checksum.h"
 
-namespace helimap::tiler {
+namespace helimap::features {
 
 std::string CodecOptions::EncodingName() const {
   if (is_raw()) return "raw";
@@ -223,4 +223,4 @@ Expected<DescriptorCodec> DescriptorCodec::Load(const std::string& encoding, con
   return c;
 }
 
-}  // namespace helimap::tiler
+}  // namespace helimap::features

@@ -24,7 +24,7 @@
 
 #include "base/status.h"
 
-namespace helimap::tiler {
+namespace helimap::features {
 
 // How tile search descriptors are compressed.
 struct CodecOptions {
@@ -81,4 +81,4 @@ class DescriptorCodec {
   cv::Mat offset_;  // 1 x output_dim CV_32F.
 };
 
-}  // namespace helimap::tiler
+}  // namespace helimap::features
