@@ -8,7 +8,7 @@ set(_localizer_srcs
   pnp.cc
 )
 if(TARGET helimap_featuredb AND TARGET helimap_features)
-  list(APPEND _localizer_srcs localizer.cc)
+  list(APPEND _localizer_srcs localizer.cc tracker.cc)
 endif()
 set(_localizer_deps helimap_base opencv_core opencv_imgproc opencv_features2d opencv_flann
   opencv_calib3d Eigen3::Eigen)

@@ -48,8 +48,11 @@ Status LocalizerOptions::Check() const {
   HELIMAP_RETURN_IF_ERROR(similarity.Check());
   HELIMAP_RETURN_IF_ERROR(pnp.Check());
   HELIMAP_RETURN_IF_ERROR(mount.Check());
-  if (birds_eye) HELIMAP_RETURN_IF_ERROR(birds_eye_options.Check());
+  if (birds_eye && !birds_eye_auto) HELIMAP_RETURN_IF_ERROR(birds_eye_options.Check());
   if (max_candidates < 1) return Status::InvalidArgument("LocalizerOptions.max_candidates >= 1");
+  if (!(heading_baseline_m > 0.0)) {
+    return Status::InvalidArgument("LocalizerOptions.heading_baseline_m must be > 0");
+  }
   if (!(look_max_range_m > 0.0)) {
     return Status::InvalidArgument("LocalizerOptions.look_max_range_m must be > 0");
   }
@@ -63,6 +66,15 @@ Status ObservationModelOptions::Check() const {
     return Status::InvalidArgument("ObservationModelOptions.pnp_weight >= 0");
   if (!(pnp_min_sigma_m > 0.0) || !(pnp_min_sigma_rad > 0.0)) {
     return Status::InvalidArgument("ObservationModelOptions.pnp_min_sigma_* must be > 0");
+  }
+  if (!(heading_sigma_rad >= 0.0)) {
+    return Status::InvalidArgument("ObservationModelOptions.heading_sigma_rad >= 0");
+  }
+  if (max_candidate_hypotheses < 0) {
+    return Status::InvalidArgument("ObservationModelOptions.max_candidate_hypotheses >= 0");
+  }
+  if (!(candidate_hypothesis_weight > 0.0)) {
+    return Status::InvalidArgument("ObservationModelOptions.candidate_hypothesis_weight > 0");
   }
   return Status::Ok();
 }
@@ -95,6 +107,7 @@ struct Localizer::Impl {
   featuredb::DescriptorRows landmark_descriptors;
   std::optional<featuredb::ElevationModel> elevation;
   double median_ground_z = 0.0;
+  double map_gsd_m = 0.0;
   mutable std::mutex mutex;
   mutable std::vector<TileSearch> tiles;
 
@@ -206,6 +219,16 @@ Expected<Localizer> Localizer::Open(const std::string& package_path,
   for (const auto& l : impl->landmarks) zs.push_back(l.position[2]);
   std::nth_element(zs.begin(), zs.begin() + zs.size() / 2, zs.end());
   impl->median_ground_z = zs[zs.size() / 2];
+  std::vector<double> gsds;
+  for (const MapImageInfo& info : impl->images) {
+    const Eigen::Vector3d c = info.cam_from_map.Inverse().translation;
+    const double h = c.z() - impl->GroundZ(c.x(), c.y());
+    if (h > 0.0) gsds.push_back(h / info.camera.fx);
+  }
+  if (!gsds.empty()) {
+    std::nth_element(gsds.begin(), gsds.begin() + gsds.size() / 2, gsds.end());
+    impl->map_gsd_m = gsds[gsds.size() / 2];
+  }
   impl->tiles.resize(reader.num_tiles());
   HLOG(DEBUG) << package_path << ": " << impl->images.size() << " images, "
               << impl->landmarks.size() << " landmarks, " << impl->tiles.size() << " tiles";
@@ -223,6 +246,27 @@ MapBounds Localizer::bounds() const {
 }
 
 double Localizer::GroundHeight(double x_m, double y_m) const { return impl_->GroundZ(x_m, y_m); }
+
+double Localizer::map_gsd_m_per_px() const { return impl_->map_gsd_m; }
+
+Expected<BirdsEyeView> Localizer::BirdsEyeFor(const CameraIntrinsics& camera) const {
+  const LocalizerOptions& o = impl_->options;
+  if (!o.birds_eye_auto) return ComputeBirdsEyeView(camera, o.mount, o.birds_eye_options);
+  BirdsEyeOptions b = o.birds_eye_options;
+  b.near_m = 0.0;
+  // The top image row's ray, angle below the horizontal (the camera is level across).
+  const double top = o.mount.pitch_down_rad - std::atan((camera.cy + 0.5) / camera.fy);
+  const double h = o.mount.height_m;
+  double far = o.look_max_range_m;
+  if (top > 0.02) far = std::min(far, o.mount.forward_m + h / std::tan(top));
+  const double slant = std::hypot(far - o.mount.forward_m, h);
+  b.far_m = far;
+  b.half_width_m = std::min(far, slant * (camera.cx + 0.5) / camera.fx);
+  // Match the map's scale, but never much coarser than the rover's own resolution mid-range.
+  const double rover_gsd = std::hypot(0.5 * far, h) / camera.fx;
+  b.gsd_m_per_px = impl_->map_gsd_m > 0.0 ? std::min(impl_->map_gsd_m, 4.0 * rover_gsd) : rover_gsd;
+  return ComputeBirdsEyeView(camera, o.mount, b);
+}
 
 std::vector<Eigen::Vector3d> Localizer::LandmarkPositions() const {
   std::vector<Eigen::Vector3d> out;
@@ -252,8 +296,7 @@ Expected<LocalizationResult> Localizer::LocalizeImage(const cv::Mat& image,
   CameraIntrinsics pnp_camera = camera;
   std::optional<BirdsEyeView> bev;
   if (o.birds_eye) {
-    HELIMAP_ASSIGN_OR_RETURN(BirdsEyeView v,
-                             ComputeBirdsEyeView(camera, o.mount, o.birds_eye_options));
+    HELIMAP_ASSIGN_OR_RETURN(BirdsEyeView v, BirdsEyeFor(camera));
     HELIMAP_ASSIGN_OR_RETURN(query, WarpToBirdsEye(image, camera, v));
     pnp_camera.distortion = {0, 0, 0, 0};
     bev = v;
@@ -330,16 +373,18 @@ Expected<LocalizationResult> Localizer::LocalizeImage(const cv::Mat& image,
 
   // Steps 5-7.
   t0 = std::chrono::steady_clock::now();
-  const SimilarityResult sim = ImageSimilarityScorer(o.similarity).Score(corr);
+  ImageSimilarityScorer::Options so = o.similarity;
+  if (bev) so.model = ImageSimilarityScorer::TransformModel::kAffine;
+  const SimilarityResult sim = ImageSimilarityScorer(so).Score(corr);
   // The query pixel of the look point, to carry through each image's transform.
   const Eigen::Vector2d look = LookPointInBody(camera, o.mount, o.look_max_range_m);
-  cv::Point2d look_px;
-  if (bev) {
-    look_px = bev->PixelOfGround(look.x(), look.y());
-  } else {
-    const cv::Vec3d p = ImageFromGround(camera, o.mount) * cv::Vec3d(look.x(), look.y(), 1.0);
-    look_px = cv::Point2d(p[0] / p[2], p[1] / p[2]);
-  }
+  const auto query_pixel_of_ground = [&](double x, double y) {
+    if (bev) return bev->PixelOfGround(x, y);
+    const cv::Vec3d p = ImageFromGround(camera, o.mount) * cv::Vec3d(x, y, 1.0);
+    return cv::Point2d(p[0] / p[2], p[1] / p[2]);
+  };
+  const cv::Point2d look_px = query_pixel_of_ground(look.x(), look.y());
+  const cv::Point2d ahead_px = query_pixel_of_ground(look.x() + o.heading_baseline_m, look.y());
   for (const ImageScore& s : sim.images) {
     if (s.weak || static_cast<int>(result.candidates.size()) >= o.max_candidates) continue;
     const MapImageInfo& info = m.images[m.image_by_id.at(s.map_image_id)];
@@ -362,6 +407,16 @@ Expected<LocalizationResult> Localizer::LocalizeImage(const cv::Mat& image,
     if (std::abs(mp[2]) > 1e-12 &&
         RayToGround(info.camera, info.cam_from_map, {mp[0] / mp[2], mp[1] / mp[2]}, gz, &g)) {
       c.observed_look_point_m = g;
+      // The heading: where the query's forward axis lies in the map.
+      const cv::Vec3d ap = map_from_query * cv::Vec3d(ahead_px.x, ahead_px.y, 1.0);
+      Eigen::Vector2d g_ahead;
+      if (std::abs(ap[2]) > 1e-12 &&
+          RayToGround(info.camera, info.cam_from_map, {ap[0] / ap[2], ap[1] / ap[2]}, gz,
+                      &g_ahead) &&
+          (g_ahead - g).norm() > 1e-6) {
+        c.has_heading = true;
+        c.observed_heading_rad = std::atan2(g_ahead.y() - g.y(), g_ahead.x() - g.x());
+      }
     }
     result.candidates.push_back(c);
   }
@@ -423,11 +478,17 @@ LikelihoodFunction MakeLikelihood(const LocalizationResult& result,
                                   const ObservationModelOptions& options) {
   struct Term {
     double x, y, p;
+    bool has_heading;
+    double heading;
   };
   std::vector<Term> terms;
+  const bool use_heading = options.heading_sigma_rad > 0.0;
   for (const CandidateLocation& c : result.candidates) {
-    terms.push_back({c.observed_look_point_m.x(), c.observed_look_point_m.y(), c.probability});
+    terms.push_back({c.observed_look_point_m.x(), c.observed_look_point_m.y(), c.probability,
+                     use_heading && c.has_heading, c.observed_heading_rad});
   }
+  const double inv_h2 =
+      use_heading ? 1.0 / (options.heading_sigma_rad * options.heading_sigma_rad) : 0.0;
   const double inv2s2 = 0.5 / (options.sigma_m * options.sigma_m);
   const double floor = options.floor;
   const double lx = look_point_in_body.x(), ly = look_point_in_body.y();
@@ -450,7 +511,9 @@ LikelihoodFunction MakeLikelihood(const LocalizationResult& result,
     double l = floor;
     for (const Term& t : terms) {
       const double d2 = (ax - t.x) * (ax - t.x) + (ay - t.y) * (ay - t.y);
-      l += t.p * std::exp(-d2 * inv2s2);
+      double e = -d2 * inv2s2;
+      if (t.has_heading) e += (std::cos(x.heading_rad - t.heading) - 1.0) * inv_h2;
+      l += t.p * std::exp(e);
     }
     if (has_pnp) {
       const Eigen::Vector3d d(x.x_m - pnp_pose.x_m, x.y_m - pnp_pose.y_m,
@@ -462,8 +525,29 @@ LikelihoodFunction MakeLikelihood(const LocalizationResult& result,
 }
 
 std::vector<PoseHypothesis> MakeHypotheses(const LocalizationResult& result,
+                                           const Eigen::Vector2d& look_point_in_body,
                                            const ObservationModelOptions& options) {
   std::vector<PoseHypothesis> out;
+  int offered = 0;
+  for (const CandidateLocation& c : result.candidates) {
+    if (offered >= options.max_candidate_hypotheses) break;
+    if (!c.has_heading) continue;
+    ++offered;
+    PoseHypothesis h;
+    const double ch = std::cos(c.observed_heading_rad), sh = std::sin(c.observed_heading_rad);
+    h.mean.heading_rad = c.observed_heading_rad;
+    h.mean.x_m =
+        c.observed_look_point_m.x() - (ch * look_point_in_body.x() - sh * look_point_in_body.y());
+    h.mean.y_m =
+        c.observed_look_point_m.y() - (sh * look_point_in_body.x() + ch * look_point_in_body.y());
+    const double sr = options.heading_sigma_rad > 0.0 ? options.heading_sigma_rad : 0.5;
+    // The look point is known to sigma_m; the heading error moves the rover by range * dtheta.
+    const double sp2 =
+        options.sigma_m * options.sigma_m + look_point_in_body.squaredNorm() * sr * sr;
+    h.covariance = Eigen::Vector3d(sp2, sp2, sr * sr).asDiagonal();
+    h.weight = options.candidate_hypothesis_weight * std::max(c.probability, 1e-3);
+    out.push_back(h);
+  }
   if (result.rover_pose) {
     PoseHypothesis h;
     h.mean = *result.rover_pose;

@@ -37,11 +37,22 @@ struct LocalizerOptions {
   ImageSimilarityScorer::Options similarity;  // Per-image RANSAC and weak-match rejection.
   PnpOptions pnp;                             // Metric pose.
   bool estimate_pose = true;                  // Run PnP (step 8).
-  bool birds_eye = false;                     // Warp the query to a bird's-eye view first.
-  CameraMount mount;                          // Needed for the bird's-eye view and the rover pose.
-  BirdsEyeOptions birds_eye_options;          // Grid of the bird's-eye view.
-  int max_candidates = 20;                    // Strong map images reported, best first.
-  double look_max_range_m = 12.0;             // Range limit of the look point (geometry.h), metres.
+  // Warp the query to a bird's-eye view first (inverse perspective mapping). On the simulated
+  // Mars yard this is what makes oblique rover views match nadir aerial images at all (see
+  // docs/localizer.md); in this mode the per-image transform is affine whatever similarity.model
+  // says (a bird's-eye view and a nadir image of the ground differ by a similarity).
+  bool birds_eye = true;
+  CameraMount mount;  // Needed for the bird's-eye view and the rover pose.
+  // Derive the bird's-eye grid from the camera, the mount and the map: from the image's bottom
+  // edge to the ground seen by its top row (at most look_max_range_m), the lateral extent seen
+  // there, at the map images' median ground sample distance. False: use birds_eye_options.
+  bool birds_eye_auto = true;
+  BirdsEyeOptions birds_eye_options;  // Grid of the bird's-eye view when not auto.
+  int max_candidates = 20;            // Strong map images reported, best first.
+  double look_max_range_m = 8.0;      // Range limit of the look point and of the auto bird's-eye
+                                      // grid, metres (> 0).
+  double heading_baseline_m = 0.5;    // Ground distance between the two points giving a candidate's
+                                      // heading, metres (> 0).
   Status Check() const;
 };
 
@@ -58,6 +69,11 @@ struct CandidateLocation {
   // Where the query's look point lands in the map, through this image's transform T; equals the
   // footprint centre when the transform cannot be inverted.
   Eigen::Vector2d observed_look_point_m = Eigen::Vector2d::Zero();
+  // The rover heading this image's transform implies: the map direction of the query's forward
+  // axis (the look point and a point `heading_baseline_m` further ahead, both carried through
+  // T^-1 and ray-cast to the ground). Valid when has_heading.
+  bool has_heading = false;
+  double observed_heading_rad = 0.0;
 };
 
 // Wall-clock time of each stage, milliseconds.
@@ -93,6 +109,11 @@ class Localizer {
   Expected<LocalizationResult> LocalizeImage(const cv::Mat& image, const CameraIntrinsics& camera,
                                              const PriorRegion* prior) const;
 
+  // The median ground sample distance of the map images, metres per pixel (camera height above
+  // the ground under it / focal length).
+  double map_gsd_m_per_px() const;
+  // The bird's-eye grid LocalizeImage() uses for `camera` (auto or options.birds_eye_options).
+  Expected<BirdsEyeView> BirdsEyeFor(const CameraIntrinsics& camera) const;
   // The map's ground-plane extent (landmark bounding box), for the filter.
   MapBounds bounds() const;
   // The ground height at (x, y): the elevation model when the package has one, else the median
@@ -115,19 +136,30 @@ struct ObservationModelOptions {
   double pnp_weight = 20.0;         // Weight of the PnP pose term relative to the similarity term.
   double pnp_min_sigma_m = 0.2;     // Floors of the PnP pose uncertainty, metres ...
   double pnp_min_sigma_rad = 0.03;  // ... and radians.
+  // Heading kernel of a candidate term, exp((cos(d) - 1) / sigma^2) with d the difference between
+  // the particle's heading and the candidate's observed heading; 0 ignores candidates' headings.
+  double heading_sigma_rad = 0.35;
+  int max_candidate_hypotheses = 3;  // Best candidates offered as pose hypotheses (0 = none).
+  double candidate_hypothesis_weight = 0.2;  // Their weight relative to a PnP hypothesis (1), > 0.
   Status Check() const;
 };
 
-// likelihood(x) = floor + sum_i p(z | x_i) K(|look(x) - o_i|) + pnp_weight N(x; pose_pnp, Sigma),
+// likelihood(x) = floor + sum_i p(z | x_i) K(|look(x) - o_i|) H(heading(x) - h_i)
+//                 + pnp_weight N(x; pose_pnp, Sigma),
 // where look(x) is where a rover at x looks (LookPointInBody, the ground ahead, not the rover's own
-// position), o_i the candidate's observed look point, K a Gaussian of sigma_m with peak 1 and
-// N a peak-1 Gaussian in (x, y, heading). The returned functor copies what it needs.
+// position), o_i the candidate's observed look point, h_i its observed heading, K a Gaussian of
+// sigma_m with peak 1, H the heading kernel (heading_sigma_rad; 1 when the candidate has no heading
+// or the kernel is off) and N a peak-1 Gaussian in (x, y, heading). The returned functor copies
+// what it needs.
 LikelihoodFunction MakeLikelihood(const LocalizationResult& result,
                                   const Eigen::Vector2d& look_point_in_body,
                                   const ObservationModelOptions& options);
 
-// Pose suggestions for the filter (sensor resetting): the PnP pose, when there is one.
+// Pose suggestions for the filter (sensor resetting): the PnP pose, when there is one, and the
+// rover poses implied by the best `max_candidate_hypotheses` candidates with a heading (the rover
+// placed so that its look point lands on o_i with heading h_i).
 std::vector<PoseHypothesis> MakeHypotheses(const LocalizationResult& result,
+                                           const Eigen::Vector2d& look_point_in_body,
                                            const ObservationModelOptions& options);
 
 }  // namespace localizer

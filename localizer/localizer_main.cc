@@ -1,6 +1,6 @@
 // `localizer`: rover localization in a copter-generated map.
 //   localizer image --map PKG --image Q.png [--camera cameras.json] [--mount mount.json]
-//                   [--prior x,y,r] [--birds-eye] [--json]
+//                   [--prior x,y,r] [--perspective] [--json]
 //   localizer sequence --map PKG --images DIR --odometry odo.csv --out track.csv
 //                   [--camera cameras.json] [--mount mount.json] [--truth path.csv]
 //                   [--plot out.png] [--seed N] [--particles N]
@@ -18,6 +18,7 @@
 #include "base/logging.h"
 #include "localizer/io.h"
 #include "localizer/localizer.h"
+#include "localizer/tracker.h"
 
 namespace helimap {
 namespace localizer {
@@ -29,7 +30,8 @@ void AddCommon(ArgParser* args) {
   args->AddOption("map", "the map package (.hmap)", "", true);
   args->AddOption("camera", "intrinsics JSON of the query camera (cameras.json)");
   args->AddOption("mount", "camera mount JSON (mount.json: height_m, pitch_down_deg)");
-  args->AddFlag("birds-eye", "warp the query to a bird's-eye view before matching");
+  args->AddFlag("perspective",
+                "match the rover image as it is (default: warp it to a bird's-eye view first)");
 }
 
 // Camera defaults: a JSON next to the images (../cameras.json), else required.
@@ -50,8 +52,7 @@ Expected<LocalizerOptions> OptionsFor(const ArgParser& args, const std::string& 
   if (!mount.empty()) {
     HELIMAP_ASSIGN_OR_RETURN(o.mount, ReadMountJson(mount));
   }
-  o.birds_eye = args.Flag("birds-eye");
-  if (o.birds_eye) o.similarity.model = ImageSimilarityScorer::TransformModel::kAffine;
+  o.birds_eye = !args.Flag("perspective");
   return o;
 }
 
@@ -221,22 +222,20 @@ int RunSequence(int argc, const char* const* argv) {
   auto particles = args.GetInt("particles");
   if (!seed.ok()) return ExitWithError(kProgram, seed.status());
   if (!particles.ok()) return ExitWithError(kProgram, particles.status());
-  ParticleFilter::Options fo;
-  fo.seed = static_cast<uint64_t>(*seed);
-  fo.num_particles = static_cast<int>(*particles);
-  if (Status s = fo.Check(); !s.ok()) return ExitWithError(kProgram, s);
-  ParticleFilter pf(fo, loc->bounds());
+  RoverTracker::Options to;
+  to.filter.seed = static_cast<uint64_t>(*seed);
+  to.filter.num_particles = static_cast<int>(*particles);
+  if (Status s = to.Check(); !s.ok()) return ExitWithError(kProgram, s);
+  RoverTracker tracker(&*loc, *camera, to);
   if (args.Has("prior")) {
     auto v = args.GetDoubles("prior");
     if (!v.ok() || v->size() != 3) {
       return ExitWithError(kProgram, Status::InvalidArgument("--prior needs x,y,r"));
     }
-    if (Status s = pf.InitializeInRegion({(*v)[0], (*v)[1], (*v)[2]}); !s.ok()) {
+    if (Status s = tracker.InitializeInRegion({(*v)[0], (*v)[1], (*v)[2]}); !s.ok()) {
       return ExitWithError(kProgram, s);
     }
   }
-  const ObservationModelOptions om;
-  const Eigen::Vector2d look = LookPointInBody(*camera, options->mount, options->look_max_range_m);
   const size_t steps = std::min(frames->size(), odo->size());
   std::ostringstream csv;
   csv << "step,x_m,y_m,z_m,heading_rad,var_x,var_y,var_heading,num_modes,converged,confidence,"
@@ -246,20 +245,16 @@ int RunSequence(int argc, const char* const* argv) {
                                     std::min<size_t>(8, steps - 1), steps - 1};
   const auto landmarks = loc->LandmarkPositions();
   for (size_t k = 0; k < steps; ++k) {
-    if (k > 0) pf.Predict((*odo)[k].u);
     auto image = ReadImage((*frames)[k]);
     if (!image.ok()) return ExitWithError(kProgram, image.status());
     CameraIntrinsics cam = *camera;
-    if (image->cols != cam.width || image->rows != cam.height)
-      cam = cam.Scaled(image->cols, image->rows);
-    auto r = loc->LocalizeImage(*image, cam, nullptr);
-    if (!r.ok()) return ExitWithError(kProgram, r.status().WithContext((*frames)[k]));
-    if (r->localized || r->rover_pose) {
-      if (Status s = pf.Update(MakeLikelihood(*r, look, om), MakeHypotheses(*r, om)); !s.ok()) {
-        return ExitWithError(kProgram, s);
-      }
+    if (image->cols != cam.width || image->rows != cam.height) {
+      return ExitWithError(
+          kProgram, Status::InvalidArgument((*frames)[k] + ": size differs from the camera"));
     }
-    const BeliefSummary& s = pf.Summary();
+    auto r = tracker.Step(k == 0 ? nullptr : &(*odo)[k].u, *image);
+    if (!r.ok()) return ExitWithError(kProgram, r.status().WithContext((*frames)[k]));
+    const BeliefSummary& s = r->belief;
     const Pose2* t = k < truth.size() ? &truth[k].pose : nullptr;
     double err_m = NAN, err_deg = NAN;
     if (t) {
@@ -270,14 +265,14 @@ int RunSequence(int argc, const char* const* argv) {
         << loc->GroundHeight(s.mean.x_m, s.mean.y_m) << "," << s.mean.heading_rad << ","
         << s.covariance(0, 0) << "," << s.covariance(1, 1) << "," << s.covariance(2, 2) << ","
         << s.num_modes << "," << (s.converged ? 1 : 0) << "," << s.confidence << ","
-        << (r->localized ? 1 : 0) << "," << (r->pnp ? r->pnp->num_inliers : 0) << "," << err_m
-        << "," << err_deg << "\n";
+        << (r->localized ? 1 : 0) << "," << r->pnp_inliers << "," << err_m << "," << err_deg
+        << "\n";
     HLOG(INFO) << "step " << k << ": " << (r->localized ? "localized" : "not localized")
                << ", modes " << s.num_modes << (s.converged ? ", converged" : "");
     if (args.Has("plot") && std::find(snap.begin(), snap.end(), k) != snap.end() &&
         panels.size() < 4) {
-      panels.push_back(
-          DrawBelief(landmarks, loc->bounds(), pf.particles(), s, t, static_cast<int>(k)));
+      panels.push_back(DrawBelief(landmarks, loc->bounds(), tracker.filter().particles(), s, t,
+                                  static_cast<int>(k)));
     }
   }
   if (Status s = WriteFileAtomically(args.Get("out"), csv.str()); !s.ok()) {

@@ -1,5 +1,6 @@
-// What a rover integrator copies: open the map once, then per frame predict with odometry,
-// localize the image, and update the particle filter with the observation model.
+// What a rover integrator copies: open the map once, then per frame hand the odometry increment
+// and the image to a RoverTracker (predict, localize the image, update the particle filter with
+// the observation model) and read the belief.
 //   rover_localization MAP.hmap ROVER_DIR   (ROVER_DIR as written by `simulate scene`: images/,
 //                                            cameras.json, mount.json, odometry.csv)
 #include <iostream>
@@ -7,6 +8,7 @@
 #include "base/cli.h"
 #include "localizer/io.h"
 #include "localizer/localizer.h"
+#include "localizer/tracker.h"
 
 using namespace helimap;
 using namespace helimap::localizer;
@@ -31,21 +33,15 @@ int main(int argc, char** argv) {
     if (!odometry.ok()) return ExitWithError("rover_localization", odometry.status());
     if (!frames.ok()) return ExitWithError("rover_localization", frames.status());
 
-    ParticleFilter filter(ParticleFilter::Options(), localizer->bounds());  // Uniform belief.
-    const ObservationModelOptions model;
-    const Eigen::Vector2d look = LookPointInBody(*camera, *mount, options.look_max_range_m);
+    // Uniform initial belief over the map; defaults tuned on the simulated Mars yard.
+    RoverTracker tracker(&*localizer, *camera, RoverTracker::Options());
     for (size_t k = 0; k < std::min(frames->size(), odometry->size()); ++k) {
-      if (k > 0) filter.Predict((*odometry)[k].u);
       auto image = ReadImage((*frames)[k]);
       if (!image.ok()) return ExitWithError("rover_localization", image.status());
-      auto result = localizer->LocalizeImage(*image, *camera, nullptr);
-      if (!result.ok()) return ExitWithError("rover_localization", result.status());
-      if (result->localized) {  // "Not localized" frames only predict.
-        Status s =
-            filter.Update(MakeLikelihood(*result, look, model), MakeHypotheses(*result, model));
-        if (!s.ok()) return ExitWithError("rover_localization", s);
-      }
-      const BeliefSummary& b = filter.Summary();
+      // "Not localized" frames only predict.
+      auto step = tracker.Step(k == 0 ? nullptr : &(*odometry)[k].u, *image);
+      if (!step.ok()) return ExitWithError("rover_localization", step.status());
+      const BeliefSummary& b = step->belief;
       std::cout << k << ": x " << b.mean.x_m << " y " << b.mean.y_m << " heading "
                 << b.mean.heading_rad << " modes " << b.num_modes
                 << (b.converged ? " converged" : "") << " confidence " << b.confidence << "\n";

@@ -1,5 +1,6 @@
 # Tests of the rover localizer. Unit tests use synthetic likelihoods, constructed correspondences
-# and synthetic geometry; integration tests (with helimap_sim) build a small oracle package.
+# and synthetic geometry; integration tests build a small oracle package (a textured plane, or a
+# simulated scene's ground truth through helimap_localizer_oracle, which bench/localizer reuses).
 if(NOT TARGET helimap_localizer)
   return()
 endif()
@@ -10,4 +11,13 @@ helimap_add_test(localizer image_similarity SRCS image_similarity_test.cc DEPS h
 helimap_add_test(localizer geometry SRCS geometry_test.cc DEPS helimap_localizer TIMEOUT 60)
 if(TARGET helimap_localizer_io)
   helimap_add_test(localizer localizer SRCS localizer_test.cc DEPS helimap_localizer TIMEOUT 120)
+  # Oracle map packages from a simulated scene folder (true poses + true DEM); a test/bench helper,
+  # not part of the rover library.
+  helimap_add_library(helimap_localizer_oracle SRCS oracle_map.cc DEPS helimap_localizer_io
+    helimap_featuredb helimap_features opencv_imgcodecs)
+  if(TARGET helimap_sim AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/sim_e2e_test.cc)
+    helimap_add_test(localizer sim_e2e SRCS sim_e2e_test.cc DEPS helimap_localizer_oracle
+      helimap_sim LABELS e2e TIMEOUT 300)
+    add_dependencies(localizer_sim_e2e localizer)  # The test runs the CLI too.
+  endif()
 endif()

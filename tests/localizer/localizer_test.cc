@@ -168,6 +168,8 @@ std::string* LocalizerTest::path_ = nullptr;
 TEST_F(LocalizerTest, LocalizesAnObliqueQueryWithAMetricPose) {
   LocalizerOptions o;
   o.mount = CameraMount{12.0, 1.2, 0.0};
+  // The perspective path (no bird's-eye warp); sim_e2e_test covers the bird's-eye default.
+  o.birds_eye = false;
   ASSERT_TRUE(o.Check().ok());
   auto loc = Localizer::Open(*path_, o);
   ASSERT_TRUE(loc.ok()) << loc.status().ToString();

@@ -1,0 +1,11 @@
+# Benchmarks of the rover localizer, run by hand; each prints a table (docs/localizer.md).
+#   build/bench/bench_localizer oracle --scene DIR --out MAP.hmap     oracle package of a scene
+#   build/bench/bench_localizer accuracy [--presets small] [--seeds N] [--work DIR]
+#   build/bench/bench_localizer latency --scene DIR --map MAP.hmap     per-query time and memory
+if(NOT TARGET helimap_localizer_oracle OR NOT TARGET helimap_sim)
+  return()
+endif()
+add_executable(bench_localizer localizer_bench.cc)
+target_link_libraries(bench_localizer PRIVATE helimap_localizer_oracle helimap_sim helimap_base)
+set_target_properties(bench_localizer PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
+target_compile_options(bench_localizer PRIVATE ${HELIMAP_WARNINGS})

@@ -1,0 +1,340 @@
+// Benchmarks of the rover localizer on simulated scenes (run by hand; prints tables).
+//   bench_localizer oracle --scene DIR --out MAP.hmap [--stride N]
+//   bench_localizer run --scene DIR --map MAP.hmap [knobs]       one traverse, per-step lines
+//   bench_localizer accuracy [--work DIR] [--seeds N] [--terrains rich,poor,repetitive] [knobs]
+//   bench_localizer latency --scene DIR --map MAP.hmap            per-query time, peak memory
+// Knobs: --perspective, --sigma M, --heading-sigma RAD, --min-inliers N, --no-pnp, --no-hypotheses,
+// --particles N, --filter-seed N.
+#include <sys/resource.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <iomanip>
+#include <iostream>
+#include <sstream>
+
+#include "base/cli.h"
+#include "base/file_util.h"
+#include "base/logging.h"
+#include "localizer/io.h"
+#include "localizer/localizer.h"
+#include "localizer/tracker.h"
+#include "sim/scene.h"
+#include "tests/localizer/oracle_map.h"
+
+namespace helimap {
+namespace localizer {
+namespace {
+
+constexpr char kProgram[] = "bench_localizer";
+constexpr double kPi = 3.14159265358979323846;
+
+void AddKnobs(ArgParser* a) {
+  a->AddFlag("perspective", "match rover frames as they are (no bird's-eye warp)");
+  a->AddOption("sigma", "observation kernel between look points, metres", "0.5");
+  a->AddOption("heading-sigma", "heading kernel of candidate terms, radians (0 = off)", "0.35");
+  a->AddOption("min-inliers", "weak-match threshold (inliers per map image)", "20");
+  a->AddFlag("no-pnp", "no PnP pose term / hypothesis");
+  a->AddFlag("no-hypotheses", "no sensor-resetting hypotheses");
+  a->AddOption("particles", "particles", "2000");
+  a->AddOption("filter-seed", "filter seed", "1");
+  a->AddOption("kidnap-step", "teleport at this step: skip --kidnap-skip frames unannounced", "-1");
+  a->AddOption("kidnap-skip", "frames skipped by the teleport", "12");
+}
+
+struct Knobs {
+  LocalizerOptions loc;
+  RoverTracker::Options track;
+};
+
+Expected<Knobs> KnobsFrom(const ArgParser& a, const std::string& scene) {
+  Knobs k;
+  HELIMAP_ASSIGN_OR_RETURN(k.loc.mount, ReadMountJson(scene + "/rover/mount.json"));
+  k.loc.birds_eye = !a.Flag("perspective");
+  HELIMAP_ASSIGN_OR_RETURN(k.track.observation.sigma_m, a.GetDouble("sigma"));
+  HELIMAP_ASSIGN_OR_RETURN(k.track.observation.heading_sigma_rad, a.GetDouble("heading-sigma"));
+  HELIMAP_ASSIGN_OR_RETURN(long long mi, a.GetInt("min-inliers"));
+  k.loc.similarity.min_inliers = static_cast<int>(mi);
+  k.loc.estimate_pose = !a.Flag("no-pnp");
+  k.track.use_hypotheses = !a.Flag("no-hypotheses");
+  HELIMAP_ASSIGN_OR_RETURN(long long np, a.GetInt("particles"));
+  HELIMAP_ASSIGN_OR_RETURN(long long fs, a.GetInt("filter-seed"));
+  k.track.filter.num_particles = static_cast<int>(np);
+  k.track.filter.seed = static_cast<uint64_t>(fs);
+  // The small scenes are 8 m across: modes and convergence on a finer grid than the 22 m yard's.
+  k.track.filter.mode_cell_m = 0.5;
+  k.track.filter.mode_radius_m = 1.0;
+  HELIMAP_RETURN_IF_ERROR(k.loc.Check());
+  HELIMAP_RETURN_IF_ERROR(k.track.Check());
+  return k;
+}
+
+struct RunFigures {
+  int steps = 0;
+  int converge_step = -1;      // 1-based update of the first converged step; -1 never.
+  int after = 0, within = 0;   // Steps after convergence; of them within 0.5 m / 5 deg.
+  int wrong_converged = 0;     // Converged steps more than 2 m from the truth.
+  int localized = 0, pnp = 0;  // Frames with a strong candidate / a PnP pose.
+  double median_err_m = NAN;   // Over steps after convergence.
+  double ms_per_frame = 0, extract_ms = 0;
+  int reconverge_updates = -1;      // After the kidnap step: updates until converged near truth.
+  bool confidence_dropped = false;  // Confidence fell below half within 2 updates of the kidnap.
+  double teleport_m = 0;            // Distance of the teleport.
+  int post_kidnap_updates = 0;      // Updates after it.
+};
+
+Expected<RunFigures> RunTraverse(const std::string& scene, const std::string& map,
+                                 const Knobs& knobs, long long kidnap_step, long long kidnap_skip,
+                                 bool verbose) {
+  HELIMAP_ASSIGN_OR_RETURN(CameraIntrinsics camera, ReadCameraJson(scene + "/rover/cameras.json"));
+  HELIMAP_ASSIGN_OR_RETURN(auto odo, ReadOdometryCsv(scene + "/rover/odometry.csv"));
+  HELIMAP_ASSIGN_OR_RETURN(auto truth, ReadPathCsv(scene + "/rover/path.csv"));
+  HELIMAP_ASSIGN_OR_RETURN(auto frames, ListImages(scene + "/rover/images"));
+  HELIMAP_ASSIGN_OR_RETURN(Localizer loc, Localizer::Open(map, knobs.loc));
+  RoverTracker tracker(&loc, camera, knobs.track);
+  RunFigures f;
+  const size_t n = std::min({odo.size(), truth.size(), frames.size()});
+  // A kidnapped rover: frames 0..K-1, then K+D, K+D+1, ... with the odometry of step K reported
+  // for the jump, so the filter is not told.
+  std::vector<size_t> order;
+  for (size_t k = 0; k < n; ++k) {
+    if (kidnap_step >= 0 && static_cast<long long>(k) >= kidnap_step) {
+      const size_t j = k + static_cast<size_t>(kidnap_skip);
+      if (j >= n) break;
+      order.push_back(j);
+    } else {
+      order.push_back(k);
+    }
+  }
+  if (kidnap_step >= 0 && static_cast<long long>(order.size()) > kidnap_step) {
+    const Pose2& a = truth[kidnap_step].pose;
+    const Pose2& b = truth[order[kidnap_step]].pose;
+    f.teleport_m = std::hypot(a.x_m - b.x_m, a.y_m - b.y_m);
+    f.post_kidnap_updates = static_cast<int>(order.size() - kidnap_step);
+  }
+  std::vector<double> errs;
+  double conf_before = 0;
+  for (size_t s = 0; s < order.size(); ++s) {
+    const size_t k = order[s];
+    HELIMAP_ASSIGN_OR_RETURN(cv::Mat image, ReadImage(frames[k]));
+    const bool teleport = kidnap_step >= 0 && static_cast<long long>(s) == kidnap_step;
+    const OdometryIncrement* u = s == 0 ? nullptr : teleport ? &odo[s].u : &odo[k].u;
+    const bool after_kidnap = kidnap_step >= 0 && static_cast<long long>(s) >= kidnap_step;
+    HELIMAP_ASSIGN_OR_RETURN(TrackStep st, tracker.Step(u, image));
+    const BeliefSummary& b = st.belief;
+    const Pose2& t = truth[k].pose;
+    const double e = std::hypot(b.mean.x_m - t.x_m, b.mean.y_m - t.y_m);
+    const double eh = std::abs(WrapAngle(b.mean.heading_rad - t.heading_rad)) * 180 / kPi;
+    ++f.steps;
+    f.localized += st.localized ? 1 : 0;
+    f.pnp += st.pnp_pose ? 1 : 0;
+    f.ms_per_frame += st.timings.total_ms;
+    f.extract_ms += st.timings.extract_ms;
+    if (kidnap_step >= 0 && static_cast<long long>(s) == kidnap_step - 1)
+      conf_before = b.confidence;
+    if (after_kidnap) {
+      if (static_cast<long long>(s) <= kidnap_step + 1 && b.confidence < 0.5 * conf_before)
+        f.confidence_dropped = true;
+      if (f.reconverge_updates < 0 && b.converged && e < 0.5 && eh < 5)
+        f.reconverge_updates = static_cast<int>(s - kidnap_step) + 1;
+    } else {
+      if (f.converge_step < 0 && b.converged) f.converge_step = static_cast<int>(s) + 1;
+      if (f.converge_step > 0) {
+        ++f.after;
+        f.within += (e < 0.5 && eh < 5.0) ? 1 : 0;
+        errs.push_back(e);
+      }
+    }
+    if (b.converged && e > 2.0) ++f.wrong_converged;
+    if (verbose) {
+      std::printf(
+          "%3zu frame %3zu loc %d cand %2d match %4d pnp %3d | est %6.2f %6.2f %7.1f | true %6.2f "
+          "%6.2f %7.1f | err %5.2f m %6.1f deg modes %d conv %d conf %.2f inj %.2f | %.0f ms\n",
+          s, k, st.localized, st.num_candidates, st.num_matches, st.pnp_inliers, b.mean.x_m,
+          b.mean.y_m, b.mean.heading_rad * 180 / kPi, t.x_m, t.y_m, t.heading_rad * 180 / kPi, e,
+          eh, b.num_modes, b.converged, b.confidence, b.injection_fraction, st.timings.total_ms);
+    }
+  }
+  if (!errs.empty()) {
+    std::nth_element(errs.begin(), errs.begin() + errs.size() / 2, errs.end());
+    f.median_err_m = errs[errs.size() / 2];
+  }
+  f.ms_per_frame /= std::max(1, f.steps);
+  f.extract_ms /= std::max(1, f.steps);
+  return f;
+}
+
+int RunOracle(int argc, const char* const* argv) {
+  ArgParser a("bench_localizer oracle", "Builds the oracle map package of a simulated scene.");
+  a.AddOption("scene", "scene folder (simulate scene --out DIR)", "", true);
+  a.AddOption("out", "package to write", "", true);
+  a.AddOption("stride", "use every Nth aerial still", "1");
+  if (Status s = a.Parse(argc, argv, 2); !s.ok()) return ExitWithError(kProgram, s);
+  testing::OracleMapOptions o;
+  auto stride = a.GetInt("stride");
+  if (!stride.ok()) return ExitWithError(kProgram, stride.status());
+  o.image_stride = static_cast<int>(*stride);
+  auto r = testing::BuildOracleMap(a.Get("scene"), a.Get("out"), o);
+  if (!r.ok()) return ExitWithError(kProgram, r.status());
+  std::printf("%s: %d images, %d keypoints, %d landmarks, mean track %.2f, %.1f s\n",
+              a.Get("out").c_str(), r->images, r->keypoints, r->landmarks, r->mean_track_length,
+              r->seconds);
+  return 0;
+}
+
+int RunOne(int argc, const char* const* argv) {
+  ArgParser a("bench_localizer run", "Tracks one traverse and prints every step.");
+  a.AddOption("scene", "scene folder", "", true);
+  a.AddOption("map", "map package", "", true);
+  AddKnobs(&a);
+  if (Status s = a.Parse(argc, argv, 2); !s.ok()) return ExitWithError(kProgram, s);
+  auto knobs = KnobsFrom(a, a.Get("scene"));
+  if (!knobs.ok()) return ExitWithError(kProgram, knobs.status());
+  auto kidnap = a.GetInt("kidnap-step");
+  if (!kidnap.ok()) return ExitWithError(kProgram, kidnap.status());
+  auto skip = a.GetInt("kidnap-skip");
+  if (!skip.ok()) return ExitWithError(kProgram, skip.status());
+  auto f = RunTraverse(a.Get("scene"), a.Get("map"), *knobs, *kidnap, *skip, true);
+  if (!f.ok()) return ExitWithError(kProgram, f.status());
+  std::printf(
+      "converged at update %d; after: %d/%d within 0.5 m/5 deg, median %.3f m; wrong-converged "
+      "%d; localized %d/%d, pnp %d; %.1f ms/frame (extract %.1f)",
+      f->converge_step, f->within, f->after, f->median_err_m, f->wrong_converged, f->localized,
+      f->steps, f->pnp, f->ms_per_frame, f->extract_ms);
+  if (*kidnap >= 0) {
+    std::printf("; kidnap (%.2f m): confidence dropped %d, re-converged after %d of %d updates",
+                f->teleport_m, f->confidence_dropped, f->reconverge_updates,
+                f->post_kidnap_updates);
+  }
+  std::printf("\n");
+  return 0;
+}
+
+// A scene of the accuracy table, generated on first use under `work`.
+Expected<std::string> EnsureScene(const std::string& work, const std::string& terrain, int seed,
+                                  bool sun_change) {
+  const std::string name =
+      "small_" + terrain + "_" + std::to_string(seed) + (sun_change ? "_sun" : "");
+  const std::string dir = work + "/" + name;
+  if (PathExists(dir + "/scene.json")) return dir;
+  sim::TerrainType type = sim::TerrainType::kRich;
+  if (terrain == "poor")
+    type = sim::TerrainType::kPoor;
+  else if (terrain == "repetitive")
+    type = sim::TerrainType::kRepetitive;
+  else if (terrain != "rich")
+    return Status::InvalidArgument("unknown terrain '" + terrain + "'");
+  HELIMAP_ASSIGN_OR_RETURN(sim::SceneOptions o, sim::SceneOptions::FromPreset(
+                                                    "small", type, static_cast<uint64_t>(seed)));
+  o.survey.video_fps = 0;
+  if (sun_change) o.rover_sun = sim::SunAngles{250.0, 25.0};  // Aerial sun: 135 deg, 40 deg.
+  HLOG(INFO) << "generating " << dir;
+  HELIMAP_RETURN_IF_ERROR(sim::WriteScene(o, dir).status());
+  return dir;
+}
+
+Expected<std::string> EnsureMap(const std::string& scene, bool equalize) {
+  const std::string path = scene + (equalize ? "/oracle.hmap" : "/oracle_noeq.hmap");
+  if (PathExists(path)) return path;
+  testing::OracleMapOptions o;
+  if (!equalize) o.features.equalization = features::Equalization::kNone;
+  HELIMAP_RETURN_IF_ERROR(testing::BuildOracleMap(scene, path, o).status());
+  return path;
+}
+
+std::vector<std::string> SplitComma(const std::string& s) {
+  std::vector<std::string> out;
+  std::stringstream ss(s);
+  std::string item;
+  while (std::getline(ss, item, ',')) out.push_back(item);
+  return out;
+}
+
+int RunAccuracy(int argc, const char* const* argv) {
+  ArgParser a(
+      "bench_localizer accuracy",
+      "The accuracy table of issue 7 on simulated `small` scenes (generated on first use).");
+  a.AddOption("work", "folder of scenes and oracle maps", "/tmp/helimap_bench_localizer");
+  a.AddOption("terrains", "terrain types", "rich,poor,repetitive");
+  a.AddOption("seeds", "seeds per terrain (1..N)", "3");
+  a.AddOption("sun-seeds", "seeds of the sun-change rows (rich terrain), 0 = none", "3");
+  a.AddFlag("no-kidnap", "skip the kidnapped-rover runs");
+  AddKnobs(&a);
+  if (Status s = a.Parse(argc, argv, 2); !s.ok()) return ExitWithError(kProgram, s);
+  const std::string work = a.Get("work");
+  if (Status s = CreateDirectories(work); !s.ok()) return ExitWithError(kProgram, s);
+  auto seeds = a.GetInt("seeds");
+  auto sun_seeds = a.GetInt("sun-seeds");
+  if (!seeds.ok() || !sun_seeds.ok()) {
+    return ExitWithError(kProgram, Status::InvalidArgument("--seeds/--sun-seeds need integers"));
+  }
+  std::printf("%-22s %-5s %5s %9s %9s %7s %6s %5s | %8s %7s %9s %9s\n", "scene", "eq", "conv",
+              "in0.5m5d", "median_m", "wrong", "loc", "pnp", "teleport", "conf_dn", "reconv",
+              "ms/frame");
+  auto row = [&](const std::string& scene, bool eq, bool kidnap) -> Status {
+    HELIMAP_ASSIGN_OR_RETURN(std::string map, EnsureMap(scene, eq));
+    HELIMAP_ASSIGN_OR_RETURN(Knobs knobs, KnobsFrom(a, scene));
+    HELIMAP_ASSIGN_OR_RETURN(RunFigures f, RunTraverse(scene, map, knobs, -1, 0, false));
+    std::string name = scene.substr(scene.find_last_of('/') + 1);
+    char in[32];
+    std::snprintf(in, sizeof(in), "%d/%d", f.within, f.after);
+    std::printf("%-22s %-5s %5d %9s %9.3f %7d %3d/%-2d %5d |", name.c_str(), eq ? "luma" : "none",
+                f.converge_step, in, f.median_err_m, f.wrong_converged, f.localized, f.steps,
+                f.pnp);
+    if (kidnap) {
+      HELIMAP_ASSIGN_OR_RETURN(RunFigures k, RunTraverse(scene, map, knobs, 8, 12, false));
+      char rc[32];
+      std::snprintf(rc, sizeof(rc), "%d/%d", k.reconverge_updates, k.post_kidnap_updates);
+      std::printf(" %7.2fm %7s %9s", k.teleport_m, k.confidence_dropped ? "yes" : "no", rc);
+    } else {
+      std::printf(" %8s %7s %9s", "-", "-", "-");
+    }
+    std::printf(" %9.1f\n", f.ms_per_frame);
+    std::fflush(stdout);
+    return Status::Ok();
+  };
+  for (const std::string& terrain : SplitComma(a.Get("terrains"))) {
+    for (int seed = 1; seed <= *seeds; ++seed) {
+      auto scene = EnsureScene(work, terrain, seed, false);
+      if (!scene.ok()) return ExitWithError(kProgram, scene.status());
+      if (Status s = row(*scene, true, !a.Flag("no-kidnap")); !s.ok())
+        return ExitWithError(kProgram, s);
+    }
+  }
+  for (int seed = 1; seed <= *sun_seeds; ++seed) {
+    auto scene = EnsureScene(work, "rich", seed, true);
+    if (!scene.ok()) return ExitWithError(kProgram, scene.status());
+    for (bool eq : {true, false}) {
+      if (Status s = row(*scene, eq, false); !s.ok()) return ExitWithError(kProgram, s);
+    }
+  }
+  std::printf(
+      "conv = 1-based update of the first converged belief (-1 never); in0.5m5d = steps after it "
+      "within 0.5 m and 5 deg; wrong = converged steps > 2 m off; kidnap: teleport after step 8 "
+      "skipping 12 frames, conf_dn = confidence halved within 2 updates, reconv = updates until "
+      "converged within 0.5 m/5 deg again / updates available. Sun rows: rover sun az 250 el 25 "
+      "vs aerial az 135 el 40; eq = equalization of the map and rover features.\n");
+  return 0;
+}
+
+int Main(int argc, const char* const* argv) {
+  if (argc < 2) {
+    std::cerr << "usage: bench_localizer oracle|run|accuracy|latency [options]\n";
+    return 2;
+  }
+  const std::string cmd = argv[1];
+  if (cmd == "oracle") return RunOracle(argc, argv);
+  if (cmd == "run") return RunOne(argc, argv);
+  if (cmd == "accuracy") return RunAccuracy(argc, argv);
+  return ExitWithError(kProgram, Status::InvalidArgument("unknown command '" + cmd + "'"));
+}
+
+}  // namespace
+}  // namespace localizer
+}  // namespace helimap
+
+int main(int argc, char** argv) {
+  return helimap::RunCli("bench_localizer", [&] { return helimap::localizer::Main(argc, argv); });
+}

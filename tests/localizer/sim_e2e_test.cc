@@ -1,0 +1,163 @@
+// End to end on the simulator: a `small` Mars-yard scene generated in-process, an oracle map
+// package from its ground truth (oracle_map.h), the rover traverse tracked with odometry through
+// RoverTracker (bird's-eye matching, PnP, particle filter), then the `localizer sequence` CLI and
+// the simulator's `evaluate` on the same scene.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+#include "base/file_util.h"
+#include "localizer/io.h"
+#include "localizer/localizer.h"
+#include "localizer/tracker.h"
+#include "sim/evaluate.h"
+#include "sim/scene.h"
+#include "tests/localizer/oracle_map.h"
+
+namespace helimap {
+namespace localizer {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+class SimEndToEnd : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new std::string(::testing::TempDir() + "/localizer_sim_e2e");
+    auto o = sim::SceneOptions::FromPreset("small", sim::TerrainType::kRich, /*seed=*/1);
+    ASSERT_TRUE(o.ok()) << o.status().ToString();
+    o->survey.video_fps = 0;  // No video: the localizer uses the stills only.
+    auto scene = sim::WriteScene(*o, *dir_);
+    ASSERT_TRUE(scene.ok()) << scene.status().ToString();
+    auto map = testing::BuildOracleMap(*dir_, *dir_ + "/oracle.hmap", testing::OracleMapOptions());
+    ASSERT_TRUE(map.ok()) << map.status().ToString();
+    summary_ = new testing::OracleMapSummary(*map);
+  }
+  static void TearDownTestSuite() {
+    delete dir_;
+    delete summary_;
+  }
+  static std::string* dir_;
+  static testing::OracleMapSummary* summary_;
+};
+std::string* SimEndToEnd::dir_ = nullptr;
+testing::OracleMapSummary* SimEndToEnd::summary_ = nullptr;
+
+TEST_F(SimEndToEnd, OracleMapHasMultiViewLandmarks) {
+  EXPECT_EQ(summary_->images, 28);
+  EXPECT_GT(summary_->landmarks, 1000);
+  EXPECT_GT(summary_->mean_track_length, 2.5);
+  auto loc = Localizer::Open(*dir_ + "/oracle.hmap", LocalizerOptions());
+  ASSERT_TRUE(loc.ok()) << loc.status().ToString();
+  // 3.5 m altitude, fx 400: 8.75 mm per pixel over flat-ish ground.
+  EXPECT_NEAR(loc->map_gsd_m_per_px(), 0.00875, 0.0008);
+  EXPECT_GT(loc->bounds().Width(), 4.0);
+}
+
+TEST_F(SimEndToEnd, TraverseConvergesAndStaysWithinHalfAMetre) {
+  auto camera = ReadCameraJson(*dir_ + "/rover/cameras.json");
+  auto mount = ReadMountJson(*dir_ + "/rover/mount.json");
+  auto odo = ReadOdometryCsv(*dir_ + "/rover/odometry.csv");
+  auto truth = ReadPathCsv(*dir_ + "/rover/path.csv");
+  auto frames = ListImages(*dir_ + "/rover/images");
+  ASSERT_TRUE(camera.ok() && mount.ok() && odo.ok() && truth.ok() && frames.ok());
+  LocalizerOptions lo;
+  lo.mount = *mount;
+  auto loc = Localizer::Open(*dir_ + "/oracle.hmap", lo);
+  ASSERT_TRUE(loc.ok()) << loc.status().ToString();
+  RoverTracker::Options to;
+  to.filter.mode_cell_m = 0.5;  // An 8 m map: finer modes than the 22 m yard's defaults.
+  to.filter.mode_radius_m = 1.0;
+  RoverTracker tracker(&*loc, *camera, to);
+  int converged_at = -1, after = 0, within = 0, wrong = 0, with_pnp = 0;
+  double max_err_after = 0;
+  for (size_t k = 0; k < frames->size(); ++k) {
+    auto image = ReadImage((*frames)[k]);
+    ASSERT_TRUE(image.ok());
+    auto step = tracker.Step(k == 0 ? nullptr : &(*odo)[k].u, *image);
+    ASSERT_TRUE(step.ok()) << step.status().ToString();
+    const BeliefSummary& b = step->belief;
+    const Pose2& t = (*truth)[k].pose;
+    const double e = std::hypot(b.mean.x_m - t.x_m, b.mean.y_m - t.y_m);
+    const double eh = std::abs(WrapAngle(b.mean.heading_rad - t.heading_rad)) * 180 / kPi;
+    with_pnp += step->pnp_pose ? 1 : 0;
+    if (b.converged && e > 2.0) ++wrong;
+    if (converged_at < 0 && b.converged) converged_at = static_cast<int>(k) + 1;
+    if (converged_at > 0) {
+      ++after;
+      within += (e < 0.5 && eh < 5.0) ? 1 : 0;
+      max_err_after = std::max(max_err_after, e);
+    }
+  }
+  // Measured: converged at update 3, 28/28 within 0.5 m / 5 deg, max error ~0.1 m, 27 PnP poses.
+  EXPECT_GT(converged_at, 0);
+  EXPECT_LE(converged_at, 8);
+  EXPECT_EQ(wrong, 0);
+  EXPECT_GE(within, static_cast<int>(std::ceil(0.95 * after)));
+  EXPECT_LT(max_err_after, 0.3);
+  EXPECT_GE(with_pnp, 20);
+}
+
+TEST_F(SimEndToEnd, PerspectiveMatchingFailsWhereBirdsEyeSucceeds) {
+  // The reason the bird's-eye view is the default: the same frame without it matches no map image
+  // strongly (45 deg oblique view vs nadir stills), with it several.
+  auto camera = ReadCameraJson(*dir_ + "/rover/cameras.json");
+  auto mount = ReadMountJson(*dir_ + "/rover/mount.json");
+  ASSERT_TRUE(camera.ok() && mount.ok());
+  auto image = ReadImage(*dir_ + "/rover/images/000005.png");
+  ASSERT_TRUE(image.ok());
+  LocalizerOptions lo;
+  lo.mount = *mount;
+  auto bev = Localizer::Open(*dir_ + "/oracle.hmap", lo);
+  lo.birds_eye = false;
+  auto persp = Localizer::Open(*dir_ + "/oracle.hmap", lo);
+  ASSERT_TRUE(bev.ok() && persp.ok());
+  auto rb = bev->LocalizeImage(*image, *camera, nullptr);
+  auto rp = persp->LocalizeImage(*image, *camera, nullptr);
+  ASSERT_TRUE(rb.ok() && rp.ok());
+  EXPECT_TRUE(rb->localized);
+  EXPECT_GE(rb->candidates.size(), 3u);
+  EXPECT_GT(rb->num_matches, rp->num_matches);
+  EXPECT_FALSE(rp->localized);
+  // The candidates' headings agree with the truth (path.csv step 5).
+  auto truth = ReadPathCsv(*dir_ + "/rover/path.csv");
+  ASSERT_TRUE(truth.ok());
+  ASSERT_TRUE(rb->candidates[0].has_heading);
+  EXPECT_LT(
+      std::abs(WrapAngle(rb->candidates[0].observed_heading_rad - (*truth)[5].pose.heading_rad)),
+      0.2);
+}
+
+TEST_F(SimEndToEnd, SequenceCliOutputIsScoredByEvaluate) {
+  const char* bin = std::getenv("HELIMAP_BIN_DIR");
+  ASSERT_NE(bin, nullptr) << "HELIMAP_BIN_DIR is set by CTest";
+  const std::string track = *dir_ + "/track.csv";
+  const std::string plot = *dir_ + "/belief.png";
+  const std::string cmd = std::string(bin) + "/localizer sequence --map " + *dir_ +
+                          "/oracle.hmap --images " + *dir_ + "/rover/images --odometry " + *dir_ +
+                          "/rover/odometry.csv --truth " + *dir_ + "/rover/path.csv --out " +
+                          track + " --plot " + plot + " --particles 1500 2>/dev/null";
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
+  EXPECT_TRUE(PathExists(plot));
+  auto gt = sim::ReadGroundTruth(*dir_);
+  auto est = sim::ReadEstimates(track);
+  ASSERT_TRUE(gt.ok()) << gt.status().ToString();
+  ASSERT_TRUE(est.ok()) << est.status().ToString();
+  auto r = sim::Evaluate(*gt, *est, sim::EvaluationOptions());
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  EXPECT_EQ(r->unmatched, 0);
+  EXPECT_TRUE(r->has_convergence);
+  EXPECT_GT(r->updates_to_converge, 0);
+  EXPECT_LE(r->updates_to_converge, 8);
+  EXPECT_FALSE(r->converged_to_wrong_place);
+  EXPECT_LT(r->median_position_m, 0.15);
+  EXPECT_GE(r->recall_05_5, 85.0);
+}
+
+}  // namespace
+}  // namespace localizer
+}  // namespace helimap
