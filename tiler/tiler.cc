@@ -58,9 +58,9 @@ const Tile* FindTile(const MapPackage& package, const TileCoord& coord) {
 features::DescriptorType TileSearchType(const featuredb::FeatureConfig& config,
                                         const std::string& encoding) {
   if (encoding == "raw" || encoding.empty()) return ToFeaturesType(config.descriptor_type);
-  return encoding.size() >= 2 && encoding.substr(encoding.size() - 2) == "u8"
-             ? features::DescriptorType::kUint8
-             : features::DescriptorType::kFloat32;
+  const bool bytes = (encoding.size() >= 2 && encoding.substr(encoding.size() - 2) == "u8") ||
+                     encoding.find("pq") != std::string::npos;
+  return bytes ? features::DescriptorType::kUint8 : features::DescriptorType::kFloat32;
 }
 
 Expected<cv::Mat> TileSearchMatrix(const featuredb::FeatureConfig& config, const Tile& tile) {
@@ -104,6 +104,11 @@ Status EncodeAndIndexTile(const MapPackage& package, const DescriptorCodec& code
   }
   tile->index_kind.clear();
   tile->index_blob.clear();
+  if (codec.product_quantized()) {
+    // PQ codes are searched exhaustively by ADC (features/pq_search.h): no index bytes.
+    if (search.rows > 0) tile->index_kind = kPqAdcIndexKind;
+    return Status::Ok();
+  }
   if (!options.build_index || search.rows == 0) return Status::Ok();
   features::MatcherOptions mo = options.index;
   const features::DescriptorType type = TileSearchType(config, codec.encoding());

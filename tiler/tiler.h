@@ -34,6 +34,10 @@
 
 namespace helimap::tiler {
 
+// Tile::index_kind of PQ tiles: no index blob, the codes are searched by asymmetric distance
+// computation (features::PqSearcher over the tile's codebook and search_descriptors).
+inline constexpr char kPqAdcIndexKind[] = "pq_adc";
+
 // The descriptor codec lives in features/ so that the rover can decode tiles without the tiler.
 using features::CodecOptions;
 using features::DescriptorCodec;

@@ -50,7 +50,9 @@ int Build(int argc, const char* const* argv) {
   args.AddOption("distinctiveness", "weight of distinctiveness vs observations in the cap, [0,1]",
                  "0.5");
   args.AddFlag("no-medoid", "keep the stored landmark descriptors instead of track medoids");
-  args.AddOption("compress", "none | u8 | pca<D> | pca<D>-u8 (e.g. pca32-u8)", "none");
+  args.AddOption(
+      "compress",
+      "none | u8 | pca<D> | pca<D>-u8 | pq<M> | pca<D>-pq<M> (e.g. pca32-u8, pca32-pq16)", "none");
   args.AddOption("index", "brute_force | flann_kdtree | flann_hierarchical | flann_lsh | none",
                  "flann_kdtree");
   args.AddOption("trees", "trees of the kd-tree / hierarchical index", "4");

@@ -9,6 +9,7 @@
 #include "featuredb/package_writer.h"
 #include "features/descriptor_codec.h"
 #include "features/matcher.h"
+#include "features/pq_search.h"
 #include "tests/tiler/synthetic_map.h"
 #include "tiler/tiler.h"
 
@@ -165,6 +166,72 @@ TEST(TilerIndex, CompressionKeepsMostOfTheRawRecall) {
   for (const auto& t : raw->tiles) raw_bytes += t.search_descriptors.size();
   for (const auto& t : small->tiles) small_bytes += t.search_descriptors.size();
   EXPECT_EQ(raw_bytes, small_bytes * 256 / 24);
+}
+
+// PQ tiles: M bytes per landmark, no index blob (index_kind "pq_adc"), the codebook in every tile,
+// and ADC search over the mapped bytes finds a landmark from its track observations nearly as
+// often as the raw kd-tree does.
+TEST(TilerIndex, ProductQuantizedTilesAreSearchedByAdc) {
+  testing::SyntheticMapOptions so;
+  so.num_landmarks = 2000;
+  const MapPackage in = testing::MakeSyntheticMap(so);
+  TilerOptions o;
+  o.keypoints = KeypointPolicy::kAll;
+  o.index.checks = 256;
+  auto raw = BuildTiledPackage(in, o);
+  ASSERT_TRUE(raw.ok());
+  o.codec = *ParseCompression("pca32-pq16");
+  TilerSummary summary;
+  auto pq = BuildTiledPackage(in, o, &summary);
+  ASSERT_TRUE(pq.ok()) << pq.status().ToString();
+  EXPECT_EQ(summary.encoding, "pca32_pq16");
+  EXPECT_EQ(summary.index_bytes, 0u);
+  EXPECT_EQ(summary.search_descriptor_bytes, 16 * summary.landmark_references);
+  const std::string path = TempFile("pq.hmap");
+  ASSERT_TRUE(featuredb::WritePackage(*pq, path).ok());
+  auto reader = featuredb::PackageReader::Open(path);
+  ASSERT_TRUE(reader.ok() && reader->VerifyAll().ok());
+  std::unordered_map<uint32_t, size_t> image_index;
+  for (size_t i = 0; i < in.images.size(); ++i) image_index[in.images[i].image_id] = i;
+  size_t hits = 0, total = 0;
+  for (size_t t = 0; t < reader->num_tiles(); ++t) {
+    auto view = reader->Tile(t);
+    ASSERT_TRUE(view.ok());
+    EXPECT_EQ(view->index_kind, kPqAdcIndexKind);
+    EXPECT_TRUE(view->index_blob.empty());
+    EXPECT_EQ(TileSearchType(pq->feature_config, std::string(view->descriptor_encoding)),
+              features::DescriptorType::kUint8);
+    auto codec = DescriptorCodec::Load(std::string(view->descriptor_encoding),
+                                       view->codebook.data(), view->codebook.size());
+    ASSERT_TRUE(codec.ok()) << codec.status().ToString();
+    auto searcher = features::PqSearcher::Create(*codec, view->search_descriptors.data(),
+                                                 view->search_descriptors.size());
+    ASSERT_TRUE(searcher.ok()) << searcher.status().ToString();
+    ASSERT_EQ(static_cast<size_t>(searcher->size()), view->landmark_indices.size());
+    cv::Mat queries(0, 64, CV_32F);
+    std::vector<int> expected;
+    for (size_t k = 0; k < view->landmark_indices.size(); ++k) {
+      for (const auto& e : pq->landmarks[view->landmark_indices[k]].track) {
+        const auto& im = pq->images[image_index[e.image_id]];
+        cv::Mat row(1, 64, CV_32F);
+        std::memcpy(row.data, im.descriptors.data() + e.keypoint_index * 256, 256);
+        queries.push_back(row);
+        expected.push_back(static_cast<int>(k));
+      }
+    }
+    auto knn = searcher->KnnSearch(queries, 1);
+    ASSERT_TRUE(knn.ok());
+    for (size_t q = 0; q < expected.size(); ++q) {
+      hits += (*knn)[q][0].train_index == expected[q];
+      ++total;
+    }
+  }
+  const double r_pq = double(hits) / total, r_raw = TileRecall(*raw);
+  EXPECT_GE(r_pq, 0.95 * r_raw) << "raw " << r_raw << " pca32_pq16 " << r_pq;
+  // PQ sub-quantizers that do not divide the PCA dimension are refused up front.
+  o.codec = *ParseCompression("pca30-pq8");
+  EXPECT_EQ(BuildTiledPackage(in, o).status().code(), StatusCode::kInvalidArgument);
+  std::remove(path.c_str());
 }
 
 }  // namespace
