@@ -21,3 +21,8 @@ if(TARGET helimap_featuredb AND TARGET helimap_features)
     nlohmann_json::nlohmann_json)
   helimap_add_executable(localizer SRCS localizer_main.cc DEPS helimap_localizer_io)
 endif()
+# `localizer track` runs the geomatch engineer's video/aerial tracking command when it is built.
+if(TARGET localizer AND TARGET helimap_tracking AND EXISTS ${PROJECT_SOURCE_DIR}/geomatch/track_command.h)
+  target_link_libraries(localizer PRIVATE helimap_tracking)
+  target_compile_definitions(localizer PRIVATE HELIMAP_HAVE_TRACKING=1)
+endif()

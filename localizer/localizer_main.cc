@@ -19,6 +19,9 @@
 #include "localizer/io.h"
 #include "localizer/localizer.h"
 #include "localizer/tracker.h"
+#ifdef HELIMAP_HAVE_TRACKING
+#include "geomatch/track_command.h"
+#endif
 
 namespace helimap {
 namespace localizer {
@@ -294,7 +297,7 @@ int RunSequence(int argc, const char* const* argv) {
 
 int Main(int argc, const char* const* argv) {
   const std::string usage =
-      "usage: localizer image|sequence [options]  (localizer image --help for details)\n";
+      "usage: localizer image|sequence|track [options]  (localizer image --help for details)\n";
   if (argc < 2) {
     std::cerr << usage;
     return 2;
@@ -302,6 +305,10 @@ int Main(int argc, const char* const* argv) {
   const std::string cmd = argv[1];
   if (cmd == "image") return RunImage(argc, argv);
   if (cmd == "sequence") return RunSequence(argc, argv);
+#ifdef HELIMAP_HAVE_TRACKING
+  // argv[0] of the command is "track"; its options follow.
+  if (cmd == "track") return geomatch::RunTrackCommand(argc - 1, argv + 1);
+#endif
   if (cmd == "--help" || cmd == "-h") {
     std::cout << usage;
     return 0;

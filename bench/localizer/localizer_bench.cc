@@ -213,10 +213,14 @@ int RunOne(int argc, const char* const* argv) {
 }
 
 // A scene of the accuracy table, generated on first use under `work`.
+// `rover_sun` "AZ,EL" in degrees (empty: the aerial sun).
 Expected<std::string> EnsureScene(const std::string& work, const std::string& terrain, int seed,
-                                  bool sun_change) {
-  const std::string name =
-      "small_" + terrain + "_" + std::to_string(seed) + (sun_change ? "_sun" : "");
+                                  const std::vector<double>& rover_sun) {
+  std::string name = "small_" + terrain + "_" + std::to_string(seed);
+  if (rover_sun.size() == 2) {
+    name += "_sun" + std::to_string(static_cast<int>(rover_sun[0])) + "_" +
+            std::to_string(static_cast<int>(rover_sun[1]));
+  }
   const std::string dir = work + "/" + name;
   if (PathExists(dir + "/scene.json")) return dir;
   sim::TerrainType type = sim::TerrainType::kRich;
@@ -229,17 +233,19 @@ Expected<std::string> EnsureScene(const std::string& work, const std::string& te
   HELIMAP_ASSIGN_OR_RETURN(sim::SceneOptions o, sim::SceneOptions::FromPreset(
                                                     "small", type, static_cast<uint64_t>(seed)));
   o.survey.video_fps = 0;
-  if (sun_change) o.rover_sun = sim::SunAngles{250.0, 25.0};  // Aerial sun: 135 deg, 40 deg.
+  if (rover_sun.size() == 2) o.rover_sun = sim::SunAngles{rover_sun[0], rover_sun[1]};
   HLOG(INFO) << "generating " << dir;
   HELIMAP_RETURN_IF_ERROR(sim::WriteScene(o, dir).status());
   return dir;
 }
 
-Expected<std::string> EnsureMap(const std::string& scene, bool equalize) {
-  const std::string path = scene + (equalize ? "/oracle.hmap" : "/oracle_noeq.hmap");
+// eq: "luma" (the default global luma equalization), "none" or "clahe".
+Expected<std::string> EnsureMap(const std::string& scene, const std::string& eq) {
+  const std::string path = scene + (eq == "luma" ? "/oracle.hmap" : "/oracle_" + eq + ".hmap");
   if (PathExists(path)) return path;
   testing::OracleMapOptions o;
-  if (!equalize) o.features.equalization = features::Equalization::kNone;
+  if (eq == "none") o.features.equalization = features::Equalization::kNone;
+  if (eq == "clahe") o.features.equalization = features::Equalization::kClahe;
   HELIMAP_RETURN_IF_ERROR(testing::BuildOracleMap(scene, path, o).status());
   return path;
 }
@@ -273,14 +279,14 @@ int RunAccuracy(int argc, const char* const* argv) {
   std::printf("%-22s %-5s %5s %9s %9s %7s %6s %5s | %8s %7s %9s %9s\n", "scene", "eq", "conv",
               "in0.5m5d", "median_m", "wrong", "loc", "pnp", "teleport", "conf_dn", "reconv",
               "ms/frame");
-  auto row = [&](const std::string& scene, bool eq, bool kidnap) -> Status {
+  auto row = [&](const std::string& scene, const std::string& eq, bool kidnap) -> Status {
     HELIMAP_ASSIGN_OR_RETURN(std::string map, EnsureMap(scene, eq));
     HELIMAP_ASSIGN_OR_RETURN(Knobs knobs, KnobsFrom(a, scene));
     HELIMAP_ASSIGN_OR_RETURN(RunFigures f, RunTraverse(scene, map, knobs, -1, 0, false));
     std::string name = scene.substr(scene.find_last_of('/') + 1);
     char in[32];
     std::snprintf(in, sizeof(in), "%d/%d", f.within, f.after);
-    std::printf("%-22s %-5s %5d %9s %9.3f %7d %3d/%-2d %5d |", name.c_str(), eq ? "luma" : "none",
+    std::printf("%-22s %-5s %5d %9s %9.3f %7d %3d/%-2d %5d |", name.c_str(), eq.c_str(),
                 f.converge_step, in, f.median_err_m, f.wrong_converged, f.localized, f.steps,
                 f.pnp);
     if (kidnap) {
@@ -297,25 +303,106 @@ int RunAccuracy(int argc, const char* const* argv) {
   };
   for (const std::string& terrain : SplitComma(a.Get("terrains"))) {
     for (int seed = 1; seed <= *seeds; ++seed) {
-      auto scene = EnsureScene(work, terrain, seed, false);
+      auto scene = EnsureScene(work, terrain, seed, {});
       if (!scene.ok()) return ExitWithError(kProgram, scene.status());
-      if (Status s = row(*scene, true, !a.Flag("no-kidnap")); !s.ok())
+      if (Status s = row(*scene, "luma", !a.Flag("no-kidnap")); !s.ok())
         return ExitWithError(kProgram, s);
     }
   }
   for (int seed = 1; seed <= *sun_seeds; ++seed) {
-    auto scene = EnsureScene(work, "rich", seed, true);
-    if (!scene.ok()) return ExitWithError(kProgram, scene.status());
-    for (bool eq : {true, false}) {
-      if (Status s = row(*scene, eq, false); !s.ok()) return ExitWithError(kProgram, s);
+    for (const std::vector<double>& sun : {std::vector<double>{160, 50}, {250, 25}}) {
+      auto scene = EnsureScene(work, "rich", seed, sun);
+      if (!scene.ok()) return ExitWithError(kProgram, scene.status());
+      for (const char* eq : {"luma", "none", "clahe"}) {
+        if (Status s = row(*scene, eq, false); !s.ok()) return ExitWithError(kProgram, s);
+      }
     }
   }
   std::printf(
       "conv = 1-based update of the first converged belief (-1 never); in0.5m5d = steps after it "
       "within 0.5 m and 5 deg; wrong = converged steps > 2 m off; kidnap: teleport after step 8 "
       "skipping 12 frames, conf_dn = confidence halved within 2 updates, reconv = updates until "
-      "converged within 0.5 m/5 deg again / updates available. Sun rows: rover sun az 250 el 25 "
-      "vs aerial az 135 el 40; eq = equalization of the map and rover features.\n");
+      "converged within 0.5 m/5 deg again / updates available. Sun rows (_sunAZ_EL): rover sun "
+      "vs the aerial sun az 135 el 40; eq = equalization of the map and rover features.\n");
+  return 0;
+}
+
+long PeakRssKb() {
+  struct rusage u;
+  getrusage(RUSAGE_SELF, &u);
+  return u.ru_maxrss;
+}
+
+int RunLatency(int argc, const char* const* argv) {
+  ArgParser a("bench_localizer latency",
+              "Per-query latency and peak memory of `localizer image` on a scene's rover frames.");
+  a.AddOption("scene", "scene folder", "", true);
+  a.AddOption("map", "map package", "", true);
+  a.AddOption("frames", "frames to query", "30");
+  AddKnobs(&a);
+  if (Status s = a.Parse(argc, argv, 2); !s.ok()) return ExitWithError(kProgram, s);
+  auto knobs = KnobsFrom(a, a.Get("scene"));
+  if (!knobs.ok()) return ExitWithError(kProgram, knobs.status());
+  auto camera = ReadCameraJson(a.Get("scene") + "/rover/cameras.json");
+  auto frames = ListImages(a.Get("scene") + "/rover/images");
+  auto nf = a.GetInt("frames");
+  if (!camera.ok() || !frames.ok() || !nf.ok()) {
+    return ExitWithError(kProgram, Status::InvalidArgument("bad scene or --frames"));
+  }
+  const long rss0 = PeakRssKb();
+  auto t_open = std::chrono::steady_clock::now();
+  auto loc = Localizer::Open(a.Get("map"), knobs->loc);
+  if (!loc.ok()) return ExitWithError(kProgram, loc.status());
+  const double open_ms =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_open).count();
+  // Feature extraction alone, on the same (bird's-eye) input, as the reference cost.
+  features::FeatureExtractor::Options eo = testing::OracleMapOptions::DefaultFeatures();
+  const features::FeatureExtractor extractor(eo);
+  std::vector<double> total, extract, match, score, pnp, alone;
+  int localized = 0;
+  const size_t n = std::min<size_t>(frames->size(), static_cast<size_t>(*nf));
+  for (size_t k = 0; k < n; ++k) {
+    auto image = ReadImage((*frames)[k]);
+    if (!image.ok()) return ExitWithError(kProgram, image.status());
+    auto r = loc->LocalizeImage(*image, *camera, nullptr);
+    if (!r.ok()) return ExitWithError(kProgram, r.status());
+    localized += r->localized ? 1 : 0;
+    total.push_back(r->timings.total_ms);
+    extract.push_back(r->timings.extract_ms);
+    match.push_back(r->timings.match_ms);
+    score.push_back(r->timings.score_ms);
+    pnp.push_back(r->timings.pnp_ms);
+    cv::Mat input = *image;
+    if (knobs->loc.birds_eye) {
+      auto v = loc->BirdsEyeFor(*camera);
+      if (!v.ok()) return ExitWithError(kProgram, v.status());
+      auto w = WarpToBirdsEye(*image, *camera, *v);
+      if (!w.ok()) return ExitWithError(kProgram, w.status());
+      input = *w;
+    }
+    const auto t0 = std::chrono::steady_clock::now();
+    auto f = extractor.Extract(input);
+    if (!f.ok()) return ExitWithError(kProgram, f.status());
+    alone.push_back(
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+  }
+  auto median = [](std::vector<double> v) {
+    if (v.empty()) return 0.0;
+    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+    return v[v.size() / 2];
+  };
+  std::printf("map %s: open %.1f ms, map GSD %.4f m/px\n", a.Get("map").c_str(), open_ms,
+              loc->map_gsd_m_per_px());
+  std::printf("%-28s %10s\n", "median per query (ms)", "");
+  std::printf("%-28s %10.1f\n", "total (localizer image)", median(total));
+  std::printf("%-28s %10.1f\n", "  warp + extract", median(extract));
+  std::printf("%-28s %10.1f\n", "  match", median(match));
+  std::printf("%-28s %10.1f\n", "  score (RANSAC, Hausdorff)", median(score));
+  std::printf("%-28s %10.1f\n", "  PnP", median(pnp));
+  std::printf("%-28s %10.1f\n", "feature extraction alone", median(alone));
+  std::printf("%-28s %10.2f\n", "ratio total / extraction", median(total) / median(alone));
+  std::printf("%-28s %10d/%zu\n", "localized", localized, n);
+  std::printf("%-28s %10ld (before open %ld)\n", "peak RSS (kB)", PeakRssKb(), rss0);
   return 0;
 }
 
@@ -328,6 +415,7 @@ int Main(int argc, const char* const* argv) {
   if (cmd == "oracle") return RunOracle(argc, argv);
   if (cmd == "run") return RunOne(argc, argv);
   if (cmd == "accuracy") return RunAccuracy(argc, argv);
+  if (cmd == "latency") return RunLatency(argc, argv);
   return ExitWithError(kProgram, Status::InvalidArgument("unknown command '" + cmd + "'"));
 }
 
