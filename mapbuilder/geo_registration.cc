@@ -137,6 +137,27 @@ struct Sim3Residual {
   double weight_z = 1.0;
 };
 
+// Residual of the levelled refinement: s * Rz(yaw) * levelled_src + t - dst; the tilt stays the
+// one of the source's own ground plane (GPS cannot tell it better than the landmarks do).
+struct YawSim3Residual {
+  YawSim3Residual(const Eigen::Vector3d& s, const Eigen::Vector3d& d, double wz)
+      : src(s), dst(d), weight_z(wz) {}
+  template <typename T>
+  bool operator()(const T* const log_scale, const T* const yaw, const T* const trans,
+                  T* residual) const {
+    const T s = ceres::exp(log_scale[0]);
+    const T c = ceres::cos(yaw[0]), sn = ceres::sin(yaw[0]);
+    const T x = c * T(src.x()) - sn * T(src.y());
+    const T y = sn * T(src.x()) + c * T(src.y());
+    residual[0] = s * x + trans[0] - T(dst.x());
+    residual[1] = s * y + trans[1] - T(dst.y());
+    residual[2] = T(weight_z) * (s * T(src.z()) + trans[2] - T(dst.z()));
+    return true;
+  }
+  Eigen::Vector3d src, dst;
+  double weight_z = 1.0;
+};
+
 }  // namespace
 
 Expected<Sim3> EstimateSim3Umeyama(const std::vector<Eigen::Vector3d>& src,
@@ -317,7 +338,35 @@ Expected<Sim3RobustResult> EstimateSim3Robust(const std::vector<Eigen::Vector3d>
     auto s = EstimateSim3Umeyama(a, b);
     if (s.ok() && count_inliers(*s, nullptr) >= best_count) best = *s;
   }
-  if (options.refine) {
+  if (options.refine && horizontal) {
+    const Eigen::Quaterniond level =
+        Eigen::Quaterniond::FromTwoVectors(src_up->normalized(), Eigen::Vector3d::UnitZ());
+    // best.rotation = Rz(yaw) * level.
+    const Eigen::Quaterniond rz = best.rotation * level.conjugate();
+    const Eigen::Vector3d xaxis = rz * Eigen::Vector3d::UnitX();
+    double yaw = std::atan2(xaxis.y(), xaxis.x());
+    double log_scale = std::log(best.scale);
+    double trans[3] = {best.translation.x(), best.translation.y(), best.translation.z()};
+    ceres::Problem problem;
+    for (size_t i = 0; i < n; ++i) {
+      problem.AddResidualBlock(
+          new ceres::AutoDiffCostFunction<YawSim3Residual, 3, 1, 1, 3>(
+              new YawSim3Residual(level * src[i], dst[i], options.vertical_weight)),
+          new ceres::HuberLoss(options.huber_scale_m), &log_scale, &yaw, trans);
+    }
+    ceres::Solver::Options so;
+    so.linear_solver_type = ceres::DENSE_QR;
+    so.max_num_iterations = 100;
+    so.logging_type = ceres::SILENT;
+    ceres::Solver::Summary summary;
+    ceres::Solve(so, &problem, &summary);
+    if (summary.IsSolutionUsable()) {
+      best.scale = std::exp(log_scale);
+      best.rotation = (Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ())) * level)
+                          .normalized();
+      best.translation = Eigen::Vector3d(trans[0], trans[1], trans[2]);
+    }
+  } else if (options.refine) {
     double log_scale = std::log(best.scale);
     Eigen::AngleAxisd aa(best.rotation);
     double angle_axis[3] = {aa.axis().x() * aa.angle(), aa.axis().y() * aa.angle(),

@@ -132,8 +132,10 @@ struct Sim3RobustResult {
 // With `src_up` (the source frame's up direction, e.g. from EstimateUpDirection()), RANSAC works
 // on pairs in the horizontal plane of the target (x, y): rotation about the vertical, scale and
 // horizontal translation from 2 correspondences, inliers by horizontal distance, the height offset
-// from the median; the refinement then weights z residuals by options.vertical_weight. This is
-// the estimator for consumer GPS, whose altitude can be off by tens of metres.
+// from the median; the refinement then keeps the tilt given by `src_up` (4 degrees of freedom:
+// yaw, scale, translation) and weights z residuals by options.vertical_weight. This is the
+// estimator for consumer GPS, whose altitude can be off by tens of metres: left free, noisy
+// altitudes over a nearly planar flight tilt a full 7-DoF fit by tens of degrees.
 Expected<Sim3RobustResult> EstimateSim3Robust(const std::vector<Eigen::Vector3d>& src,
                                               const std::vector<Eigen::Vector3d>& dst,
                                               const Sim3RobustOptions& options,

@@ -15,6 +15,7 @@
 #include "base/logging.h"
 #include "colmap_io/database.h"
 #include "colmap_io/model.h"
+#include "features/feature_config.h"
 #include "featuredb/map_data.h"
 #include "featuredb/package_writer.h"
 #include "mapbuilder/feature_cache.h"
@@ -387,62 +388,6 @@ std::string FeatureOptionsString(const features::FeatureExtractor::Options& f) {
   return s.str();
 }
 
-featuredb::FeatureConfig MakeFeatureConfig(const features::FeatureExtractor::Options& f,
-                                           const features::DescriptorInfo& info) {
-  featuredb::FeatureConfig c;
-  std::string name = features::FeatureTypeName(f.type);
-  for (char& ch : name) ch = static_cast<char>(std::toupper(static_cast<unsigned char>(ch)));
-  c.extractor = name;
-  c.equalization = features::EqualizationName(f.equalization);
-  c.descriptor_type =
-      info.type == features::DescriptorType::kFloat32 ? featuredb::DescriptorType::kFloat32
-      : info.type == features::DescriptorType::kUint8 ? featuredb::DescriptorType::kUint8
-                                                      : featuredb::DescriptorType::kBinary;
-  c.descriptor_dim = static_cast<uint32_t>(info.dim);
-  auto num = [](double v) {
-    std::ostringstream s;
-    s.precision(17);
-    s << v;
-    return s.str();
-  };
-  c.SetParameter("max_features", std::to_string(f.max_features));
-  c.SetParameter("selection", features::SpatialSelectionName(f.selection));
-  c.SetParameter("grid_cols", std::to_string(f.grid_cols));
-  c.SetParameter("grid_rows", std::to_string(f.grid_rows));
-  c.SetParameter("anms_robustness", num(f.anms_robustness));
-  switch (f.type) {
-    case features::FeatureType::kSurf:
-      c.SetParameter("hessian_threshold", num(f.surf.hessian_threshold));
-      c.SetParameter("num_octaves", std::to_string(f.surf.num_octaves));
-      c.SetParameter("num_octave_layers", std::to_string(f.surf.num_octave_layers));
-      c.SetParameter("extended", f.surf.extended ? "1" : "0");
-      c.SetParameter("upright", f.surf.upright ? "1" : "0");
-      break;
-    case features::FeatureType::kSift:
-    case features::FeatureType::kRootSift:
-      c.SetParameter("num_octave_layers", std::to_string(f.sift.num_octave_layers));
-      c.SetParameter("contrast_threshold", num(f.sift.contrast_threshold));
-      c.SetParameter("edge_threshold", num(f.sift.edge_threshold));
-      c.SetParameter("sigma", num(f.sift.sigma));
-      c.SetParameter("uint8_descriptors", f.sift.uint8_descriptors ? "1" : "0");
-      break;
-    case features::FeatureType::kOrb:
-      c.SetParameter("num_candidates", std::to_string(f.orb.num_candidates));
-      c.SetParameter("scale_factor", num(f.orb.scale_factor));
-      c.SetParameter("num_levels", std::to_string(f.orb.num_levels));
-      c.SetParameter("fast_threshold", std::to_string(f.orb.fast_threshold));
-      break;
-    case features::FeatureType::kAkaze:
-      c.SetParameter("threshold", num(f.akaze.threshold));
-      c.SetParameter("num_octaves", std::to_string(f.akaze.num_octaves));
-      c.SetParameter("num_octave_layers", std::to_string(f.akaze.num_octave_layers));
-      break;
-  }
-  if (f.equalization == features::Equalization::kClahe) {
-    c.SetParameter("clahe_clip_limit", num(f.clahe.clip_limit));
-  }
-  return c;
-}
 
 // Descriptor row as floats (binary rows unpacked to 0/1) for medoid selection.
 std::vector<float> RowAsFloats(const cv::Mat& d, int row, features::DescriptorType type) {
@@ -998,7 +943,14 @@ Expected<BuildReport> BuildMap(const BuildOptions& options) {
   if (pkg.metadata.dataset_name.empty()) pkg.metadata.dataset_name = "unnamed";
   pkg.metadata.source_image_count = static_cast<uint32_t>(input.num_offered);
   pkg.metadata.extra.push_back({"georef_method", report.georef_method});
-  pkg.feature_config = MakeFeatureConfig(options.features, info);
+  if (!options.images_dir.empty()) {
+    // Where the aerial stills are, so that `tiler build --ortho` finds them without --images.
+    pkg.metadata.extra.push_back(
+        {"image_root", fs::absolute(options.images_dir).lexically_normal().string()});
+  }
+  // The features library owns the stored form of its options, so that the rover rebuilds an
+  // identical extractor from it (features::MakeExtractorFromConfig).
+  pkg.feature_config = features::ToFeatureConfig(options.features);
   if (report.geo_registered) {
     pkg.geo_frame.has_geo = true;
     pkg.geo_frame.ellipsoid.name = options.ellipsoid.name;
