@@ -1,0 +1,102 @@
+#include "geomatch/check_orbital_command.h"
+
+#include <iostream>
+#include <opencv2/imgcodecs.hpp>
+
+#include "base/cli.h"
+#include "base/file_util.h"
+#include "featuredb/package_reader.h"
+#include "featuredb/package_writer.h"
+#include "geomatch/orbital_check.h"
+
+namespace helimap::geomatch {
+namespace {
+
+constexpr char kProgram[] = "check-orbital";
+
+Status Run(int argc, const char* const* argv) {
+  ArgParser args(kProgram,
+                 "Checks a map package against an orbital image region by region (MST + shared "
+                 "edges), refines failing regions by robust ICP and writes the corrected package.");
+  args.AddPositional("PKG", "the map package (.hmap)");
+  args.AddOption("orbital", "the orbital image", "", true);
+  args.AddOption("georef", "geo-reference JSON of the orbital image (default: beside it)");
+  args.AddOption("roi", "region size W,H in metres (default: the images' ground footprint)");
+  args.AddOption("threshold", "shared-edge fraction at which a region passes", "0.5");
+  args.AddOption("tolerance", "edge end-point tolerance, orbital pixels", "2");
+  args.AddOption("detector", "sift|surf", "sift");
+  args.AddFlag("no-refine", "score only, do not correct");
+  args.AddOption("out", "write the corrected package here (atomically)");
+  HELIMAP_RETURN_IF_ERROR(args.Parse(argc, argv));
+  if (args.help_requested()) {
+    std::cout << args.Help();
+    return Status::Ok();
+  }
+  OrbitalCheckOptions o;
+  if (args.Has("roi")) {
+    HELIMAP_ASSIGN_OR_RETURN(std::vector<double> roi, args.GetDoubles("roi"));
+    if (roi.size() != 2 || !(roi[0] > 0) || !(roi[1] > 0)) {
+      return Status::InvalidArgument("--roi must be W,H with positive metres");
+    }
+    o.roi_width_m = roi[0];
+    o.roi_height_m = roi[1];
+  }
+  HELIMAP_ASSIGN_OR_RETURN(o.pass_threshold, args.GetDouble("threshold"));
+  HELIMAP_ASSIGN_OR_RETURN(o.edge_tolerance_px, args.GetDouble("tolerance"));
+  if (args.Get("detector") == "sift") {
+    o.detector = features::FeatureType::kSift;
+  } else if (args.Get("detector") == "surf") {
+    o.detector = features::FeatureType::kSurf;
+  } else {
+    return Status::InvalidArgument("--detector must be sift|surf");
+  }
+  o.refine = !args.Flag("no-refine");
+  HELIMAP_RETURN_IF_ERROR(o.Check());
+
+  const std::string orbital_path = args.Get("orbital");
+  MapGeoref georef;
+  if (args.Has("georef")) {
+    HELIMAP_ASSIGN_OR_RETURN(georef, ReadGeorefJson(args.Get("georef")));
+  } else {
+    HELIMAP_ASSIGN_OR_RETURN(std::optional<MapGeoref> found, FindGeorefBeside(orbital_path));
+    if (!found) {
+      return Status::InvalidArgument(orbital_path +
+                                     ": no geo-reference found beside it; pass --georef FILE");
+    }
+    georef = *found;
+  }
+  const cv::Mat orbital = cv::imread(orbital_path, cv::IMREAD_UNCHANGED);
+  if (orbital.empty()) {
+    if (!PathExists(orbital_path)) return Status::NotFound(orbital_path + ": no such image");
+    return Status::InvalidArgument(orbital_path + ": not a readable image");
+  }
+  const std::string pkg_path = args.Get("PKG");
+  HELIMAP_ASSIGN_OR_RETURN(featuredb::PackageReader reader,
+                           featuredb::PackageReader::Open(pkg_path));
+  HELIMAP_ASSIGN_OR_RETURN(featuredb::MapPackage package, reader.ReadAll());
+  Expected<OrbitalCheckReport> report = CheckOrbital(&package, orbital, georef, o);
+  if (!report.ok()) return report.status().WithContext(pkg_path);
+  std::cout << FormatReport(*report);
+  if (args.Has("out")) {
+    featuredb::WriteOptions wo;
+    wo.fresh_package_id = true;
+    package.metadata.extra.emplace_back("orbital_check",
+                                        std::to_string(report->num_refined) + " regions refined");
+    HELIMAP_ASSIGN_OR_RETURN(featuredb::WriteSummary ws,
+                             featuredb::WritePackage(package, args.Get("out"), wo));
+    std::cout << "wrote " << args.Get("out") << " (" << ws.file_size << " bytes)\n";
+  }
+  return Status::Ok();
+}
+
+}  // namespace
+
+int RunCheckOrbitalCommand(int argc, const char* const* argv) {
+  return RunCli(kProgram, [&]() {
+    const Status s = Run(argc, argv);
+    if (!s.ok()) return ExitWithError(kProgram, s);
+    return 0;
+  });
+}
+
+}  // namespace helimap::geomatch

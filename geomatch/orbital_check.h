@@ -1,0 +1,127 @@
+// Orbital consistency check of a map package (papers/001, "graph based localisation refinement by
+// orbital images"), region by region:
+//   1. The map's x/y extent is cut into regions of W x H metres (W about the camera's ground
+//      footprint, H a traverse segment), visited in the order the flight first reaches them
+//      (capture time of the images whose centres fall inside). Each landmark and each image
+//      belongs to the region holding it (position / camera centre at the start of the check).
+//   2. For a region, salient features (SIFT as in the paper, or SURF) are detected on the orbital
+//      image and on a top-down reprojection of the region's landmarks, rendered with their
+//      colours on the orbital image's own pixel grid (same scale). Only features where the render
+//      has data (its coverage, eroded by a few pixels) take part.
+//   3. The denser set is thinned to the other's count, both minimum spanning trees are built and
+//      scored by the fraction of shared edges (graph_match.h); positions are orbital pixels.
+//   4. Below the threshold, the region is refined: an initial similarity from descriptor matches
+//      (RANSAC, cv::estimateAffinePartial2D), then robust ICP (icp2d.h) of render features onto
+//      orbital features; the correction (a 2-D similarity in the map frame, heights scaled about
+//      the region's mean height) is applied to the poses and landmarks of every region since the
+//      last region that passed, the region is re-rendered and scored again.
+// Frames: the map frame is taken to be the orbital image's world frame (x east, y north; a map
+// built with geo-registration, or the simulator's world). The orbital image's geo-reference is
+// its world_from_pixel affine (georef.h).
+#pragma once
+
+#include <array>
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+#include "base/status.h"
+#include "featuredb/map_data.h"
+#include "features/feature_extractor.h"
+#include "geomatch/georef.h"
+#include "geomatch/icp2d.h"
+
+namespace helimap::geomatch {
+
+struct OrbitalCheckOptions {
+  double roi_width_m = 0.0;   // Region width (x), metres; 0 = median ground footprint of images.
+  double roi_height_m = 0.0;  // Region height (y), metres; 0 = roi_width_m.
+  features::FeatureType detector = features::FeatureType::kSift;  // kSift (paper) or kSurf.
+  double hessian_threshold = 400.0;  // SURF threshold when detector == kSurf; >= 0.
+  int max_features = 400;            // Strongest features per image and region; >= 8.
+  double edge_tolerance_px = 2.0;    // End-point tolerance of a shared edge, orbital pixels; > 0.
+  double pass_threshold = 0.5;       // Shared-edge fraction at or above which a region passes.
+  int min_features = 8;              // Fewer features (either set) leave a region unscored; >= 3.
+  int min_landmarks = 50;            // Regions with fewer landmarks are skipped; >= 1.
+  double margin_m = 1.5;             // Render / orbital window beyond the region, metres; >= 0.
+  bool refine = true;                // Refine failing regions (false: score only).
+  double ransac_threshold_px = 2.0;  // Initial-alignment RANSAC threshold, orbital pixels; > 0.
+  int min_ransac_inliers = 6;        // Fewer: start ICP from the identity; >= 3.
+  IcpOptions icp = DefaultIcp();     // Robust ICP, in orbital pixels.
+  // Reject a refinement whose translation exceeds this, metres (a wrong association); > 0.
+  double max_correction_m = 5.0;
+
+  static IcpOptions DefaultIcp() {
+    IcpOptions o;
+    o.trim_fraction = 0.6;
+    o.huber_delta = 1.0;
+    o.max_pair_distance = 4.0;
+    return o;
+  }
+  // Returns InvalidArgument naming the first field out of range.
+  Status Check() const;
+};
+
+// The outcome for one region.
+struct RegionReport {
+  int order = 0;                               // Position in the visiting order.
+  int col = 0, row = 0;                        // Grid cell.
+  std::array<double, 4> box_m = {0, 0, 0, 0};  // x0, y0, x1, y1 of the region, map metres.
+  int num_landmarks = 0;
+  int num_images = 0;
+  int orbital_features = 0;   // Features of the orbital crop inside the coverage.
+  int map_features = 0;       // Features of the top-down render inside the coverage.
+  bool scored = false;        // False when skipped (too few landmarks or features).
+  double score_before = 0.0;  // Shared-edge fraction before refinement.
+  double score_after = 0.0;   // After refinement (== score_before when not refined).
+  bool refined = false;       // A correction was applied.
+  bool passed = false;        // Final score >= pass_threshold.
+  Similarity2d correction;    // Applied correction, map frame (metres); identity when none.
+  int regions_corrected = 0;  // Regions the correction was applied to (since the last pass).
+  std::string note;           // Why a region was skipped or a refinement rejected.
+};
+
+struct OrbitalCheckReport {
+  double roi_width_m = 0.0, roi_height_m = 0.0;  // Region size used.
+  std::vector<RegionReport> regions;             // In visiting order.
+  int num_scored = 0, num_passed = 0, num_refined = 0;
+};
+
+// Runs the check on `package` and applies the corrections to it in place (poses and landmark
+// positions; nothing else changes). `orbital` is 8/16-bit grey or BGR; `georef` its
+// world_from_pixel. InvalidArgument for bad options or images; FailedPrecondition for a package
+// without landmarks or not overlapping the orbital image.
+Expected<OrbitalCheckReport> CheckOrbital(featuredb::MapPackage* package, const cv::Mat& orbital,
+                                          const MapGeoref& georef,
+                                          const OrbitalCheckOptions& options);
+
+// The region grid and ownership used by CheckOrbital(), exposed so that tests can inject drift
+// into exactly one region.
+struct RegionPlan {
+  double roi_width_m = 0.0, roi_height_m = 0.0;
+  double origin_x_m = 0.0, origin_y_m = 0.0;  // Minimum corner of the grid.
+  int cols = 0, rows = 0;
+  std::vector<int> order;                   // Cell ids (row * cols + col) in visiting order.
+  std::vector<std::vector<int>> landmarks;  // Per cell id: landmark indices.
+  std::vector<std::vector<int>> images;     // Per cell id: image indices.
+};
+Expected<RegionPlan> PlanRegions(const featuredb::MapPackage& package,
+                                 const OrbitalCheckOptions& options);
+
+// Applies x' = correction(x) (x/y), z' = z_ref + scale * (z - z_ref) to the given landmarks, and
+// the same 3-D similarity to the given images' poses (centre moved, heading rotated).
+void ApplyCorrection(const Similarity2d& correction, double z_ref_m,
+                     const std::vector<int>& image_indices,
+                     const std::vector<int>& landmark_indices, featuredb::MapPackage* package);
+
+// Renders `landmark_indices` top-down with their colours on the pixel window `window` of the
+// orbital grid described by `georef` (COLMAP pixel convention; pixel (c, r) of the result is
+// orbital pixel (window.x + c, window.y + r)). `coverage` receives 255 where a landmark fell.
+cv::Mat RenderLandmarksTopDown(const featuredb::MapPackage& package,
+                               const std::vector<int>& landmark_indices, const MapGeoref& georef,
+                               const cv::Rect& window, cv::Mat* coverage);
+
+// One line per region, for the CLI and logs.
+std::string FormatReport(const OrbitalCheckReport& report);
+
+}  // namespace helimap::geomatch

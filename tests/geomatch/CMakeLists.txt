@@ -1,0 +1,10 @@
+# geomatch tests: one CTest per *_test.cc; the simulated-flight test needs helimap_sim.
+helimap_add_test(geomatch tracking SRCS tracking_test.cc DEPS helimap_tracking TIMEOUT 120)
+helimap_add_test(geomatch georef SRCS georef_test.cc DEPS helimap_tracking TIMEOUT 60)
+if(TARGET helimap_orbital_check)
+  helimap_add_test(geomatch graph_icp SRCS graph_icp_test.cc DEPS helimap_orbital_check TIMEOUT 60)
+endif()
+if(TARGET helimap_sim)
+  helimap_add_test(geomatch sim_flight SRCS sim_flight_test.cc DEPS helimap_tracking helimap_sim
+                   TIMEOUT 300)
+endif()
