@@ -5,7 +5,7 @@
 
 #include <algorithm>
 #include <atomic>
-#include <cfloat>
+#include <cassert>
 #include <cmath>
 #include <cstdint>
 #include <functional>
@@ -14,17 +14,10 @@
 #include <thread>
 #include <utility>
 
-namespace helimap::features {
-namespace {
+#include "features/surf_internal.h"
 
-constexpr int kHaarSize0 = 9;    // Filter side of the first layer of the first octave (paper 3.3).
-constexpr int kHaarSizeInc = 6;  // Side increment between layers of octave 0 (doubles per octave).
-constexpr int kOriRadius = 6;    // Orientation samples within radius 6s (paper 4.1).
-constexpr double kOriSigma = 2.0;      // Gaussian weight of orientation samples, in units of s.
-constexpr int kPatchSize = 20;         // Descriptor window side, in units of s (paper 4.2).
-constexpr double kDescSigma = 3.3;     // Gaussian weight of descriptor samples, in units of s.
-constexpr int kRowsPerTask = 32;       // Grid rows of a detection task (fixed: determinism).
-constexpr int kKeypointsPerTask = 64;  // Keypoints described per task.
+namespace helimap::features {
+namespace surf_internal {
 
 // ---------------------------------------------------------------------------------------------
 // Work distribution. The task list never depends on the thread count and each task writes only
@@ -57,25 +50,7 @@ void RunTasks(int num_tasks, int num_threads, const std::function<void(int)>& ta
 }
 
 // ---------------------------------------------------------------------------------------------
-// Integral image. Sums are kept modulo 2^32: a box sum computed with unsigned wrap-around
-// arithmetic is exact whenever the true sum fits in 32 bits (any box under 16.8 million pixels of
-// 8-bit data), whatever the size of the image, and 32-bit entries halve the memory traffic of the
-// Hessian loops compared with int64 or double.
-struct IntegralImage {
-  int width = 0;   // Image width; the table has width + 1 columns.
-  int height = 0;  // Image height; the table has height + 1 rows.
-  int stride = 0;  // width + 1.
-  std::vector<uint32_t> data;
-
-  // Entry (x, y) = sum of pixels [0, x) x [0, y).
-  uint32_t At(int x, int y) const { return data[static_cast<size_t>(y) * stride + x]; }
-
-  // Sum of pixels in [x0, x1) x [y0, y1); exact, see above.
-  int32_t BoxSum(int x0, int y0, int x1, int y1) const {
-    return static_cast<int32_t>(At(x1, y1) - At(x1, y0) - At(x0, y1) + At(x0, y0));
-  }
-};
-
+// Integral image (see surf_internal.h for the modulo-2^32 arithmetic).
 void BuildIntegralImage(const cv::Mat& gray8, IntegralImage* integral) {
   const int w = gray8.cols, h = gray8.rows;
   integral->width = w;
@@ -94,6 +69,16 @@ void BuildIntegralImage(const cv::Mat& gray8, IntegralImage* integral) {
     }
   }
 }
+
+}  // namespace surf_internal
+
+namespace {
+
+using surf_internal::IntegralImage;
+
+constexpr int kHaarSize0 = 9;     // Filter side of the first layer of the first octave (paper 3.3).
+constexpr int kHaarSizeInc = 6;   // Side increment between layers of octave 0 (doubles per octave).
+constexpr int kRowsPerTask = 32;  // Grid rows of a detection task (fixed: determinism).
 
 // ---------------------------------------------------------------------------------------------
 // Box-filter geometry of one layer. OpenCV scales the 9x9 pattern of the paper's figure 1 to side
@@ -454,7 +439,7 @@ void DetectKeypoints(const IntegralImage& integral, const SurfOptions& options, 
     octaves.push_back(std::move(oct));
   }
   std::vector<std::vector<cv::KeyPoint>> found(bands.size());
-  RunTasks(static_cast<int>(bands.size()), options.num_threads, [&](int task) {
+  surf_internal::RunTasks(static_cast<int>(bands.size()), options.num_threads, [&](int task) {
     const Band& band = bands[task];
     const Octave& oct = octaves[band.octave];
     const int row_offset = band.r0 - 1;
@@ -482,398 +467,6 @@ void DetectKeypoints(const IntegralImage& integral, const SurfOptions& options, 
   });
   for (const auto& f : found) keypoints->insert(keypoints->end(), f.begin(), f.end());
   std::stable_sort(keypoints->begin(), keypoints->end(), KeypointBefore);
-}
-
-// ---------------------------------------------------------------------------------------------
-// Orientation and descriptor.
-
-struct OrientationSample {
-  int i, j;       // Grid offset in units of s.
-  double weight;  // Gaussian weight.
-};
-
-const std::vector<OrientationSample>& OrientationSamples() {
-  static const std::vector<OrientationSample> samples = [] {
-    std::vector<OrientationSample> v;
-    for (int i = -kOriRadius; i <= kOriRadius; ++i) {
-      for (int j = -kOriRadius; j <= kOriRadius; ++j) {
-        if (i * i + j * j > kOriRadius * kOriRadius) continue;
-        v.push_back({i, j, std::exp(-(i * i + j * j) / (2.0 * kOriSigma * kOriSigma))});
-      }
-    }
-    return v;
-  }();
-  return samples;
-}
-
-const std::vector<float>& DescriptorWeights() {
-  static const std::vector<float> weights = [] {
-    std::vector<float> w(kPatchSize * kPatchSize);
-    const double c = (kPatchSize - 1) / 2.0;
-    for (int i = 0; i < kPatchSize; ++i) {
-      for (int j = 0; j < kPatchSize; ++j) {
-        const double d2 = (i - c) * (i - c) + (j - c) * (j - c);
-        w[i * kPatchSize + j] = static_cast<float>(std::exp(-d2 / (2.0 * kDescSigma * kDescSigma)));
-      }
-    }
-    return w;
-  }();
-  return weights;
-}
-
-// atan2 by a fixed polynomial (max error 1e-5 rad): plain arithmetic, so the result does not
-// depend on which libm variant the CPU dispatches to, and several times faster.
-double Atan2(double y, double x) {
-  const double ax = std::abs(x), ay = std::abs(y);
-  if (ax == 0.0 && ay == 0.0) return 0.0;
-  const double a = std::min(ax, ay) / std::max(ax, ay);
-  const double t = a * a;
-  // Minimax odd polynomial for atan on [0, 1].
-  double r = ((((((-0.0040540580 * t + 0.0218612288) * t - 0.0559098861) * t + 0.0964200441) * t -
-                0.1390853351) *
-                   t +
-               0.1994653599) *
-                  t -
-              0.3332985605) *
-                 t +
-             0.9999993329;
-  r *= a;
-  if (ay > ax) r = CV_PI / 2 - r;
-  if (x < 0) r = CV_PI - r;
-  if (y < 0) r = -r;
-  return r;
-}
-
-// Sub-pixel box integrals. The integral image of a piecewise-constant image is exactly bilinear
-// inside each cell, so interpolating it bilinearly at real coordinates gives exact area integrals
-// of boxes with real-valued corners. Entries are taken relative to a nearby entry `ref`
-// ((int32)(I - ref)), which cancels the 32-bit wrap-around provided the true difference fits in
-// 31 bits; callers check that with FitsRelative() and otherwise use exact integer boxes.
-// True if integral values within a square of side `extent` pixels differ by less than 2^31:
-// I(x, y) - I(x', y') <= 255 * (H * |x - x'| + W * |y - y'|).
-bool FitsRelative(const IntegralImage& integral, double extent) {
-  return 255.0 * (static_cast<double>(integral.width) + integral.height) * (extent + 2.0) < 2.0e9;
-}
-
-// Dominant direction (radians, image frame: from +x towards +y) of the Gaussian-weighted Haar
-// responses of side 4s in a radius-6s circle, by a pi/3 window sliding around the circle.
-double DominantOrientation(const IntegralImage& integral, double cx, double cy, double s) {
-  const auto& samples = OrientationSamples();
-  struct Resp {
-    double angle, x, y;
-  };
-  Resp resp[(2 * kOriRadius + 1) * (2 * kOriRadius + 1)];
-  int n = 0;
-  // Wavelets sit at the exact (sub-pixel) sample positions: integer placement would move them by
-  // up to half a pixel, a large fraction of s at fine scales. Samples are s apart and the wavelet
-  // halves 2s wide, so every corner lies on the grid (cx + m s, cy + n s), |m|, |n| <= 8: the
-  // integral image is interpolated once per grid node.
-  constexpr int kR = kOriRadius + 2;
-  constexpr int kG = 2 * kR + 1;
-  const double w = integral.width, h = integral.height;
-  if (FitsRelative(integral, 2 * kR * s)) {
-    const uint32_t ref = integral.At(std::clamp(static_cast<int>(cx), 0, integral.width),
-                                     std::clamp(static_cast<int>(cy), 0, integral.height));
-    // The grid is axis-aligned: cell indices and fractions are computed once per column and row.
-    double grid[kG][kG];
-    bool inside_x[kG], inside_y[kG];
-    int ix[kG], iy[kG];
-    double fx[kG], fy[kG];
-    for (int m = 0; m < kG; ++m) {
-      const double gx = cx + 0.5 + (m - kR) * s;  // Pixel k covers [k, k + 1) in this frame.
-      const double gy = cy + 0.5 + (m - kR) * s;
-      inside_x[m] = gx >= 0.0 && gx <= w;
-      inside_y[m] = gy >= 0.0 && gy <= h;
-      ix[m] = inside_x[m] ? std::min(static_cast<int>(gx), integral.width - 1) : 0;
-      iy[m] = inside_y[m] ? std::min(static_cast<int>(gy), integral.height - 1) : 0;
-      fx[m] = gx - ix[m];
-      fy[m] = gy - iy[m];
-    }
-    const uint32_t* data = integral.data.data();
-    const size_t stride = integral.stride;
-    for (int a = 0; a < kG; ++a) {
-      if (!inside_y[a]) continue;
-      const uint32_t* r0 = data + iy[a] * stride;
-      const uint32_t* r1 = r0 + stride;
-      for (int b = 0; b < kG; ++b) {
-        if (!inside_x[b]) continue;
-        const int x = ix[b];
-        const double top =
-            static_cast<int32_t>(r0[x] - ref) + fx[b] * static_cast<int32_t>(r0[x + 1] - r0[x]);
-        const double bottom =
-            static_cast<int32_t>(r1[x] - ref) + fx[b] * static_cast<int32_t>(r1[x + 1] - r1[x]);
-        grid[a][b] = top + fy[a] * (bottom - top);
-      }
-    }
-    const double inv_half_area = 1.0 / (8.0 * s * s);
-    for (const auto& smp : samples) {
-      const int a = smp.i + kR, b = smp.j + kR;  // Grid node of the sample centre.
-      if (!inside_y[a - 2] || !inside_y[a + 2] || !inside_x[b - 2] || !inside_x[b + 2]) continue;
-      const double right =
-          grid[a + 2][b + 2] - grid[a - 2][b + 2] - grid[a + 2][b] + grid[a - 2][b];
-      const double left = grid[a + 2][b] - grid[a - 2][b] - grid[a + 2][b - 2] + grid[a - 2][b - 2];
-      const double bottom =
-          grid[a + 2][b + 2] - grid[a][b + 2] - grid[a + 2][b - 2] + grid[a][b - 2];
-      const double top = grid[a][b + 2] - grid[a - 2][b + 2] - grid[a][b - 2] + grid[a - 2][b - 2];
-      const double vx = (right - left) * inv_half_area * smp.weight;
-      const double vy = (bottom - top) * inv_half_area * smp.weight;
-      if (vx == 0.0 && vy == 0.0) continue;
-      resp[n++] = {Atan2(vy, vx), vx, vy};
-    }
-  } else {
-    // A huge keypoint on a huge image: integer placement, each box sum exact on its own.
-    const int wav = std::max(2, 2 * cvRound(2.0 * s));
-    const int wav_half = wav / 2;
-    const double inv_half_area = 1.0 / (static_cast<double>(wav) * wav_half);
-    for (const auto& smp : samples) {
-      const int x = cvRound(cx + smp.j * s - (wav - 1) * 0.5);
-      const int y = cvRound(cy + smp.i * s - (wav - 1) * 0.5);
-      if (x < 0 || y < 0 || x + wav > integral.width || y + wav > integral.height) continue;
-      const double vx = (static_cast<double>(integral.BoxSum(x + wav_half, y, x + wav, y + wav)) -
-                         integral.BoxSum(x, y, x + wav_half, y + wav)) *
-                        inv_half_area * smp.weight;
-      const double vy = (static_cast<double>(integral.BoxSum(x, y + wav_half, x + wav, y + wav)) -
-                         integral.BoxSum(x, y, x + wav, y + wav_half)) *
-                        inv_half_area * smp.weight;
-      if (vx == 0.0 && vy == 0.0) continue;
-      resp[n++] = {Atan2(vy, vx), vx, vy};
-    }
-  }
-  if (n == 0) return 0.0;
-  // Sliding window: responses are accumulated into 1-degree bins of their angle, and every window
-  // of 60 consecutive bins (start every degree) is summed from prefix sums around the circle. No
-  // sort; the window edges are quantized to 1 degree (OpenCV tests 72 windows 5 degrees apart).
-  constexpr int kBins = 360;
-  constexpr int kWindowBins = 60;
-  static_assert(kWindowBins * 6 == kBins, "window = pi/3");
-  double bin_x[kBins] = {}, bin_y[kBins] = {};
-  for (int k = 0; k < n; ++k) {
-    double deg = resp[k].angle * (180.0 / CV_PI);
-    if (deg < 0.0) deg += 360.0;
-    const int bin = std::min(kBins - 1, std::max(0, static_cast<int>(deg)));
-    bin_x[bin] += resp[k].x;
-    bin_y[bin] += resp[k].y;
-  }
-  double px[kBins + kWindowBins + 1], py[kBins + kWindowBins + 1];
-  px[0] = py[0] = 0.0;
-  for (int k = 0; k < kBins + kWindowBins; ++k) {
-    px[k + 1] = px[k] + bin_x[k % kBins];
-    py[k + 1] = py[k] + bin_y[k % kBins];
-  }
-  double best = -1.0, best_x = 0.0, best_y = 0.0;
-  for (int start = 0; start < kBins; ++start) {
-    const double sx = px[start + kWindowBins] - px[start];
-    const double sy = py[start + kWindowBins] - py[start];
-    const double mod = sx * sx + sy * sy;
-    if (mod > best) {
-      best = mod;
-      best_x = sx;
-      best_y = sy;
-    }
-  }
-  return Atan2(best_y, best_x);
-}
-
-// Mean intensity over the axis-aligned square of side `side` centred at (x, y) (OpenCV pixel
-// convention), clipped to the image. The integral image of a piecewise-constant image is exactly
-// bilinear inside each cell, so interpolating it bilinearly gives the exact area integral of a
-// box with real-valued corners. Written as a weighted sum of 16 integer box sums (each exact, see
-// IntegralImage) so that it stays exact for images of any size.
-double BoxMean(const IntegralImage& integral, double x, double y, double side) {
-  const double w = integral.width, h = integral.height;
-  const double half = 0.5 * side;
-  // To integral-image coordinates (pixel k covers [k, k + 1)).
-  const double cx = std::clamp(x + 0.5, 0.0, w), cy = std::clamp(y + 0.5, 0.0, h);
-  const double x0 = std::max(0.0, cx - half), x1 = std::min(w, cx + half);
-  const double y0 = std::max(0.0, cy - half), y1 = std::min(h, cy + half);
-  const double area = (x1 - x0) * (y1 - y0);
-  if (!(area > 0.0)) {
-    const int px = std::clamp(static_cast<int>(std::floor(cx)), 0, integral.width - 1);
-    const int py = std::clamp(static_cast<int>(std::floor(cy)), 0, integral.height - 1);
-    return integral.BoxSum(px, py, px + 1, py + 1);
-  }
-  // Integer cell and fraction of each bound; a bound at the far edge uses the last cell with
-  // fraction 1 so that no entry beyond the table is read.
-  auto split = [](double v, int limit, int* i, double* f) {
-    int iv = static_cast<int>(std::floor(v));
-    if (iv >= limit) iv = limit - 1;
-    *i = iv;
-    *f = v - iv;
-  };
-  int ix0, ix1, iy0, iy1;
-  double fx0, fx1, fy0, fy1;
-  split(x0, integral.width, &ix0, &fx0);
-  split(x1, integral.width, &ix1, &fx1);
-  split(y0, integral.height, &iy0, &fy0);
-  split(y1, integral.height, &iy1, &fy1);
-  const double wx0[2] = {1.0 - fx0, fx0}, wx1[2] = {1.0 - fx1, fx1};
-  const double wy0[2] = {1.0 - fy0, fy0}, wy1[2] = {1.0 - fy1, fy1};
-  double sum = 0.0;
-  for (int b0 = 0; b0 < 2; ++b0) {
-    for (int b1 = 0; b1 < 2; ++b1) {
-      const double wy = wy0[b0] * wy1[b1];
-      if (wy == 0.0) continue;
-      for (int a0 = 0; a0 < 2; ++a0) {
-        for (int a1 = 0; a1 < 2; ++a1) {
-          const double wxy = wx0[a0] * wx1[a1] * wy;
-          if (wxy == 0.0) continue;
-          sum += wxy * integral.BoxSum(ix0 + a0, iy0 + b0, ix1 + a1, iy1 + b1);
-        }
-      }
-    }
-  }
-  return sum / area;
-}
-
-// Descriptor of one keypoint into `vec` (64 or 128 floats). The 20s window is resampled on a grid
-// of step s along the rotated axes (each sample the mean over an s x s box, like OpenCV's
-// INTER_AREA reduction of its window to 20 x 20), then Haar responses of side 2s are differences
-// of adjacent samples (paper 4.2: dx along the keypoint direction, dy across it).
-void Describe(const IntegralImage& integral, double cx, double cy, double s, double angle_rad,
-              bool extended, float* vec) {
-  constexpr int kN = kPatchSize + 1;
-  float patch[kN][kN];
-  const double cos_a = std::cos(angle_rad), sin_a = std::sin(angle_rad);
-  const double c = kPatchSize / 2.0;
-  // Fast path: the whole window (radius < 10 sqrt(2) s + s) inside the image, and differences of
-  // integral entries within one box small enough (FitsRelative); else BoxMean().
-  const double reach = 15.2 * s + 1.0;
-  const bool fast = cx - reach >= 0 && cy - reach >= 0 && cx + reach <= integral.width - 1 &&
-                    cy + reach <= integral.height - 1 && FitsRelative(integral, s + 1.0);
-  const double half = 0.5 * s, inv_area = 1.0 / (s * s);
-  // Grid steps along the keypoint direction (j) and across it (i).
-  const double ux = s * cos_a, uy = s * sin_a, vx = -s * sin_a, vy = s * cos_a;
-  if (fast) {
-    // Top-left corner of box (0, 0) in integral-image coordinates (pixel k covers [k, k + 1)).
-    const double x_start = cx + 0.5 - half - c * (ux + vx);
-    const double y_start = cy + 0.5 - half - c * (uy + vy);
-    const uint32_t* data = integral.data.data();
-    const size_t stride = integral.stride;
-    for (int i = 0; i < kN; ++i) {
-      const double xr = x_start + i * vx, yr = y_start + i * vy;
-      for (int j = 0; j < kN; ++j) {
-        const double x0 = xr + j * ux, y0 = yr + j * uy, x1 = x0 + s, y1 = y0 + s;
-        const int ix0 = static_cast<int>(x0), ix1 = static_cast<int>(x1);
-        const int iy0 = static_cast<int>(y0), iy1 = static_cast<int>(y1);
-        const double fx0 = x0 - ix0, fx1 = x1 - ix1, fy0 = y0 - iy0, fy1 = y1 - iy1;
-        const uint32_t* r0 = data + iy0 * stride;
-        const uint32_t* r1 = data + iy1 * stride;
-        const uint32_t ref = r0[ix0];
-        // Integral entries relative to `ref` (see FitsRelative), interpolated along x on the
-        // four rows iy0, iy0 + 1, iy1, iy1 + 1, then along y.
-        auto h = [ref](const uint32_t* row, int ix, double f) {
-          const double a = static_cast<int32_t>(row[ix] - ref);
-          return a + f * static_cast<int32_t>(row[ix + 1] - row[ix]);
-        };
-        const double a00 = h(r0, ix0, fx0), b00 = h(r0 + stride, ix0, fx0);
-        const double a10 = h(r0, ix1, fx1), b10 = h(r0 + stride, ix1, fx1);
-        const double a01 = h(r1, ix0, fx0), b01 = h(r1 + stride, ix0, fx0);
-        const double a11 = h(r1, ix1, fx1), b11 = h(r1 + stride, ix1, fx1);
-        const double j00 = a00 + fy0 * (b00 - a00), j10 = a10 + fy0 * (b10 - a10);
-        const double j01 = a01 + fy1 * (b01 - a01), j11 = a11 + fy1 * (b11 - a11);
-        patch[i][j] = static_cast<float>((j11 - j10 - j01 + j00) * inv_area);
-      }
-    }
-  } else {
-    for (int i = 0; i < kN; ++i) {
-      for (int j = 0; j < kN; ++j) {
-        const double x = cx + (j - c) * ux + (i - c) * vx;
-        const double y = cy + (j - c) * uy + (i - c) * vy;
-        patch[i][j] = static_cast<float>(BoxMean(integral, x, y, s));
-      }
-    }
-  }
-  const std::vector<float>& weights = DescriptorWeights();
-  float dx[kPatchSize][kPatchSize], dy[kPatchSize][kPatchSize];
-  for (int i = 0; i < kPatchSize; ++i) {
-    for (int j = 0; j < kPatchSize; ++j) {
-      const float w = weights[i * kPatchSize + j];
-      dx[i][j] = (patch[i][j + 1] - patch[i][j] + patch[i + 1][j + 1] - patch[i + 1][j]) * w;
-      dy[i][j] = (patch[i + 1][j] - patch[i][j] + patch[i + 1][j + 1] - patch[i][j + 1]) * w;
-    }
-  }
-  const int dims = extended ? 128 : 64;
-  std::fill(vec, vec + dims, 0.0f);
-  float* cell = vec;
-  for (int ci = 0; ci < 4; ++ci) {
-    for (int cj = 0; cj < 4; ++cj) {
-      for (int y = ci * 5; y < ci * 5 + 5; ++y) {
-        for (int x = cj * 5; x < cj * 5 + 5; ++x) {
-          const float tx = dx[y][x], ty = dy[y][x];
-          if (extended) {
-            if (ty >= 0) {
-              cell[0] += tx;
-              cell[1] += std::abs(tx);
-            } else {
-              cell[2] += tx;
-              cell[3] += std::abs(tx);
-            }
-            if (tx >= 0) {
-              cell[4] += ty;
-              cell[5] += std::abs(ty);
-            } else {
-              cell[6] += ty;
-              cell[7] += std::abs(ty);
-            }
-          } else {
-            cell[0] += tx;
-            cell[1] += ty;
-            cell[2] += std::abs(tx);
-            cell[3] += std::abs(ty);
-          }
-        }
-      }
-      cell += extended ? 8 : 4;
-    }
-  }
-  double sq = 0.0;
-  for (int k = 0; k < dims; ++k) sq += static_cast<double>(vec[k]) * vec[k];
-  const float scale = static_cast<float>(1.0 / (std::sqrt(sq) + FLT_EPSILON));
-  for (int k = 0; k < dims; ++k) vec[k] *= scale;
-}
-
-// Orientation (unless upright) and descriptor (if `descriptors` is not null) of every keypoint.
-void OrientAndDescribe(const IntegralImage& integral, const SurfOptions& options,
-                       std::vector<cv::KeyPoint>* keypoints, cv::Mat* descriptors) {
-  const int n = static_cast<int>(keypoints->size());
-  const int dims = options.extended ? 128 : 64;
-  if (descriptors != nullptr) descriptors->create(n, dims, CV_32F);
-  // Keypoints are visited in image order (by row bands, then x) rather than by response, so that
-  // consecutive ones read nearby parts of the integral image; each writes only its own outputs.
-  std::vector<int> order(n);
-  for (int k = 0; k < n; ++k) order[k] = k;
-  std::sort(order.begin(), order.end(), [&](int a, int b) {
-    const cv::Point2f& pa = (*keypoints)[a].pt;
-    const cv::Point2f& pb = (*keypoints)[b].pt;
-    const int band_a = static_cast<int>(pa.y) / 32, band_b = static_cast<int>(pb.y) / 32;
-    if (band_a != band_b) return band_a < band_b;
-    if (pa.x != pb.x) return pa.x < pb.x;
-    return a < b;
-  });
-  const int tasks = (n + kKeypointsPerTask - 1) / kKeypointsPerTask;
-  RunTasks(tasks, options.num_threads, [&](int task) {
-    const int end = std::min(n, (task + 1) * kKeypointsPerTask);
-    for (int t = task * kKeypointsPerTask; t < end; ++t) {
-      const int k = order[t];
-      cv::KeyPoint& kp = (*keypoints)[k];
-      const double s = 1.2 * kp.size / 9.0;
-      double angle_rad = 0.0;
-      if (options.upright) {
-        kp.angle = -1.0f;
-      } else {
-        angle_rad = DominantOrientation(integral, kp.pt.x, kp.pt.y, s);
-        double deg = angle_rad * 180.0 / CV_PI;
-        if (deg < 0.0) deg += 360.0;
-        float fdeg = static_cast<float>(deg);
-        if (fdeg >= 360.0f) fdeg = 0.0f;
-        kp.angle = fdeg;
-      }
-      if (descriptors != nullptr) {
-        Describe(integral, kp.pt.x, kp.pt.y, s, angle_rad, options.extended,
-                 descriptors->ptr<float>(k));
-      }
-    }
-  });
 }
 
 Status CheckImage(const cv::Mat& gray8) {
@@ -921,9 +514,9 @@ Status DetectAndComputeSurf(const cv::Mat& gray8, const SurfOptions& options,
         std::to_string(mask.rows) + " of type " + std::to_string(mask.type()));
   }
   IntegralImage integral;
-  BuildIntegralImage(gray8, &integral);
+  surf_internal::BuildIntegralImage(gray8, &integral);
   DetectKeypoints(integral, options, mask, keypoints);
-  OrientAndDescribe(integral, options, keypoints, descriptors);
+  surf_internal::OrientAndDescribe(integral, options, keypoints, descriptors);
   return Status::Ok();
 }
 
@@ -942,8 +535,8 @@ Status ComputeSurfDescriptors(const cv::Mat& gray8, const SurfOptions& options,
     }
   }
   IntegralImage integral;
-  BuildIntegralImage(gray8, &integral);
-  OrientAndDescribe(integral, options, keypoints, descriptors);
+  surf_internal::BuildIntegralImage(gray8, &integral);
+  surf_internal::OrientAndDescribe(integral, options, keypoints, descriptors);
   return Status::Ok();
 }
 

@@ -2,10 +2,15 @@
 //
 // For synthetic terrain and for real aerial images (../shared/datasets/caliterra/images), at
 // 640x480 and 1600x1200: time per image (single-threaded thread CPU time, so that other load on
-// the machine does not count, and wall time with 2 threads), number of keypoints, and correct
-// matches after rotating the image by 30 degrees and scaling it by 0.7: nearest-neighbour
-// matching with Lowe's ratio test (0.8; L2 for float descriptors, Hamming for binary ones), a match
-// being correct when it lands within 3 pixels of the true transformed position. Prints a table.
+// the machine counts less; the minimum over --repeats runs, summed over the images), wall time
+// with 2 threads, number of keypoints, and correct matches after rotating the image by 30 degrees
+// and after scaling it by 0.7: nearest-neighbour matching with Lowe's ratio test (0.8; L2 for
+// float descriptors, Hamming for binary ones), a match being correct when it lands within 3
+// pixels of the true transformed position. Reported per transform: correct / matches, precision
+// (correct / matches) and correct matches per keypoint of the original image (a recall-like
+// figure that rewards neither many weak keypoints nor a strict ratio test alone). The last
+// column is SIFT's single-thread time over the method's ("x SIFT": the speed-up). A second table
+// splits SURF's single-thread time into scale space + detection, orientation and descriptor.
 // Methods: surf-T = in-house SURF at hessian_threshold T ("s": matching restricted to equal signs
 // of the Laplacian, as SURF intends), u-surf = upright SURF, OpenCV SIFT / ORB (5000 features) /
 // AKAZE with default parameters.
@@ -142,10 +147,37 @@ void CountCorrect(const std::vector<cv::KeyPoint>& k1, const cv::Mat& d1,
 }
 
 struct Row {
+  std::string method;
   double cpu_ms = 0, wall2_ms = 0, keypoints = 0;
   double rot_correct = 0, rot_total = 0, scale_correct = 0, scale_total = 0;
   int images = 0;
 };
+
+// Minimum single-thread CPU time of `repeats` calls of `f`, in ms.
+double MinCpuMs(int repeats, const std::function<void()>& f) {
+  double best = 1e300;
+  for (int r = 0; r < repeats; ++r) {
+    const double t0 = ThreadCpuSeconds();
+    f();
+    best = std::min(best, (ThreadCpuSeconds() - t0) * 1e3);
+  }
+  return best;
+}
+
+double Ratio(double a, double b) { return b > 0 ? a / b : 0.0; }
+
+void PrintRow(const std::string& set, cv::Size size, const Row& row, double sift_ms) {
+  const double m = std::max(1, row.images);
+  const double kpts = row.keypoints / m;
+  std::printf(
+      "%-10s %4dx%-4d %-10s %8.1f %8.1f %6.0f %6.0f/%-6.0f %5.1f%% %5.3f %6.0f/%-6.0f %5.1f%% "
+      "%5.3f %6.2f\n",
+      set.c_str(), size.width, size.height, row.method.c_str(), row.cpu_ms / m, row.wall2_ms / m,
+      kpts, row.rot_correct / m, row.rot_total / m, 100.0 * Ratio(row.rot_correct, row.rot_total),
+      Ratio(row.rot_correct, row.keypoints), row.scale_correct / m, row.scale_total / m,
+      100.0 * Ratio(row.scale_correct, row.scale_total), Ratio(row.scale_correct, row.keypoints),
+      Ratio(sift_ms, row.cpu_ms));
+}
 
 int Main(int argc, char** argv) {
   ArgParser args("bench_features_surf",
@@ -153,6 +185,8 @@ int Main(int argc, char** argv) {
                  "under rotation and scale.");
   args.AddOption("caliterra", "folder of real aerial JPEGs", "../shared/datasets/caliterra/images");
   args.AddOption("images", "images per set", "3");
+  args.AddOption("repeats", "timed runs per image and method (the minimum counts)", "3");
+  args.AddOption("methods", "comma-separated subset of method names (empty: all)", "");
   if (Status s = args.Parse(argc, argv); !s.ok()) return ExitWithError("bench_features_surf", s);
   if (args.help_requested()) {
     std::cout << args.Help();
@@ -160,7 +194,10 @@ int Main(int argc, char** argv) {
   }
   auto n_or = args.GetInt("images");
   if (!n_or.ok()) return ExitWithError("bench_features_surf", n_or.status());
+  auto repeats_or = args.GetInt("repeats");
+  if (!repeats_or.ok()) return ExitWithError("bench_features_surf", repeats_or.status());
   const int n = static_cast<int>(*n_or);
+  const int repeats = std::max(1, static_cast<int>(*repeats_or));
 
   std::vector<cv::Mat> real;
   std::vector<std::string> files;
@@ -179,9 +216,22 @@ int Main(int argc, char** argv) {
   }
   if (real.empty()) std::cerr << "no images in " << args.Get("caliterra") << ": synthetic only\n";
 
-  const std::vector<Method> methods = Methods();
-  std::printf("%-10s %-9s %-10s %9s %9s %7s %17s %17s\n", "set", "size", "method", "ms(1thr)",
-              "ms(2thr)", "kpts", "rot30 ok/matches", "scale0.7 ok/mat.");
+  std::vector<Method> methods;
+  const std::string wanted = "," + args.Get("methods") + ",";
+  for (Method& m : Methods()) {
+    if (wanted == ",," || wanted.find("," + m.name + ",") != std::string::npos) {
+      methods.push_back(std::move(m));
+    }
+  }
+  std::printf("%-10s %-9s %-10s %8s %8s %6s %13s %6s %5s %13s %6s %5s %6s\n", "set", "size",
+              "method", "ms(1thr)", "ms(2thr)", "kpts", "rot30 ok/mat", "prec", "ok/kp",
+              "scale.7 ok/mat", "prec", "ok/kp", "xSIFT");
+  struct StageRow {
+    std::string set;
+    cv::Size size;
+    double keypoints = 0, detect_ms = 0, orient_ms = 0, describe_ms = 0;
+  };
+  std::vector<StageRow> stages;
   for (const std::string set : {"synthetic", "caliterra"}) {
     for (const cv::Size size : {cv::Size(640, 480), cv::Size(1600, 1200)}) {
       std::vector<cv::Mat> images;
@@ -195,15 +245,16 @@ int Main(int argc, char** argv) {
         }
       }
       if (images.empty()) continue;
+      std::vector<Row> rows;
+      double sift_ms = 0;
       for (const Method& method : methods) {
         Row row;
+        row.method = method.name;
         for (const cv::Mat& img : images) {
           std::vector<cv::KeyPoint> k1, k2;
           cv::Mat d1, d2;
-          double t0 = ThreadCpuSeconds();
-          method.run(img, 1, &k1, &d1);
-          row.cpu_ms += (ThreadCpuSeconds() - t0) * 1e3;
-          t0 = WallSeconds();
+          row.cpu_ms += MinCpuMs(repeats, [&] { method.run(img, 1, &k1, &d1); });
+          const double t0 = WallSeconds();
           method.run(img, 2, &k2, &d2);
           row.wall2_ms += (WallSeconds() - t0) * 1e3;
           row.keypoints += static_cast<double>(k1.size());
@@ -229,14 +280,48 @@ int Main(int argc, char** argv) {
           row.scale_total += total;
           ++row.images;
         }
-        const double m = row.images;
-        std::printf("%-10s %4dx%-4d %-10s %9.1f %9.1f %7.0f %8.0f/%-8.0f %8.0f/%-8.0f\n",
-                    set.c_str(), size.width, size.height, method.name.c_str(), row.cpu_ms / m,
-                    row.wall2_ms / m, row.keypoints / m, row.rot_correct / m, row.rot_total / m,
-                    row.scale_correct / m, row.scale_total / m);
-        std::fflush(stdout);
+        if (method.name == "sift") sift_ms = row.cpu_ms;
+        rows.push_back(row);
       }
+      for (const Row& row : rows) PrintRow(set, size, row, sift_ms);
+      std::fflush(stdout);
+      // SURF stages at threshold 400, single thread: detection alone (upright, no descriptor),
+      // then with orientation, then with orientation and descriptor.
+      StageRow st{set, size};
+      for (const cv::Mat& img : images) {
+        SurfOptions o;
+        o.hessian_threshold = 400.0;
+        o.num_threads = 1;
+        std::vector<cv::KeyPoint> k;
+        cv::Mat d;
+        SurfOptions up = o;
+        up.upright = true;
+        const double detect =
+            MinCpuMs(repeats, [&] { (void)DetectAndComputeSurf(img, up, &k, nullptr); });
+        const double orient =
+            MinCpuMs(repeats, [&] { (void)DetectAndComputeSurf(img, o, &k, nullptr); });
+        const double full = MinCpuMs(repeats, [&] { (void)DetectAndComputeSurf(img, o, &k, &d); });
+        st.keypoints += static_cast<double>(k.size());
+        st.detect_ms += detect;
+        st.orient_ms += orient - detect;
+        st.describe_ms += full - orient;
+      }
+      const double m = static_cast<double>(images.size());
+      st.keypoints /= m;
+      st.detect_ms /= m;
+      st.orient_ms /= m;
+      st.describe_ms /= m;
+      stages.push_back(st);
     }
+  }
+  std::printf("\nsurf-400 stages (ms per image, single-thread CPU; us per keypoint in brackets)\n");
+  std::printf("%-10s %-9s %6s %10s %18s %18s\n", "set", "size", "kpts", "detect", "orientation",
+              "descriptor");
+  for (const StageRow& st : stages) {
+    const double per = st.keypoints > 0 ? 1e3 / st.keypoints : 0.0;
+    std::printf("%-10s %4dx%-4d %6.0f %10.1f %8.1f (%5.2f us) %8.1f (%5.2f us)\n", st.set.c_str(),
+                st.size.width, st.size.height, st.keypoints, st.detect_ms, st.orient_ms,
+                st.orient_ms * per, st.describe_ms, st.describe_ms * per);
   }
   return 0;
 }
