@@ -274,6 +274,16 @@ Expected<DescriptorCodec> DescriptorCodec::Train(const cv::Mat& samples,
   }
   if (options.pq_subquantizers > 0) {
     HELIMAP_RETURN_IF_ERROR(c.TrainProductQuantizer(projected, options));
+    // Distance-correction terms over all training rows (Jegou et al. 2011, Sec. III-D).
+    std::vector<float> residual;
+    HELIMAP_ASSIGN_OR_RETURN(cv::Mat y, c.Project(samples, &residual));
+    HELIMAP_ASSIGN_OR_RETURN(cv::Mat codes, c.Encode(samples));
+    HELIMAP_ASSIGN_OR_RETURN(cv::Mat recon, c.Decode(codes));
+    double residual_sum = 0;
+    for (float r : residual) residual_sum += r;
+    c.pq_mean_residual_sq_ = static_cast<float>(residual_sum / samples.rows);
+    c.pq_mean_distortion_sq_ =
+        static_cast<float>(cv::norm(y, recon, cv::NORM_L2SQR) / samples.rows);
   }
   if (c.quantize_) {
     cv::Mat mean, stddev;
@@ -295,16 +305,30 @@ Expected<DescriptorCodec> DescriptorCodec::Train(const cv::Mat& samples,
   return c;
 }
 
-Expected<cv::Mat> DescriptorCodec::Project(const cv::Mat& descriptors) const {
+Expected<cv::Mat> DescriptorCodec::Project(const cv::Mat& descriptors,
+                                           std::vector<float>* residual_sq) const {
   if (descriptors.type() != CV_32F || descriptors.cols != input_dim_) {
     return Status::InvalidArgument("descriptor codec '" + encoding_ +
                                    "': expected float32 rows of " + std::to_string(input_dim_) +
                                    " values");
   }
-  if (!pca_) return cv::Mat(descriptors.clone());
+  if (!pca_) {
+    if (residual_sq != nullptr) residual_sq->assign(descriptors.rows, 0.0f);
+    return cv::Mat(descriptors.clone());
+  }
   cv::Mat centered;
   cv::subtract(descriptors, cv::repeat(mean_, descriptors.rows, 1), centered);
-  return cv::Mat(centered * basis_.t());
+  cv::Mat y = centered * basis_.t();
+  if (residual_sq != nullptr) {
+    // The basis rows are orthonormal: |x - mean|^2 = |y|^2 + |dropped part|^2.
+    residual_sq->resize(descriptors.rows);
+    for (int r = 0; r < descriptors.rows; ++r) {
+      const double full = cv::norm(centered.row(r), cv::NORM_L2SQR);
+      const double kept = cv::norm(y.row(r), cv::NORM_L2SQR);
+      (*residual_sq)[r] = static_cast<float>(std::max(0.0, full - kept));
+    }
+  }
+  return y;
 }
 
 Expected<cv::Mat> DescriptorCodec::Encode(const cv::Mat& descriptors) const {
@@ -410,6 +434,11 @@ std::vector<uint8_t> DescriptorCodec::SerializeCodebook() const {
     PutU32(&b, static_cast<uint32_t>(pq_m_));
     PutU32(&b, static_cast<uint32_t>(pq_k_));
     PutFloats(&b, pq_centroids_);
+    for (float v : {pq_mean_residual_sq_, pq_mean_distortion_sq_}) {
+      const size_t n = b.size();
+      b.resize(n + 4);
+      std::memcpy(b.data() + n, &v, 4);
+    }
   }
   const uint64_t h = Xxh3_64(b.data(), b.size());
   const size_t n = b.size();
@@ -460,7 +489,7 @@ Expected<DescriptorCodec> DescriptorCodec::Load(const std::string& encoding, con
                                 " dimensions");
     }
   }
-  const uint64_t expected = pq_at + (pq ? 8ull + 4ull * out_dim * pq_k : 0) + 8;
+  const uint64_t expected = pq_at + (pq ? 8ull + 4ull * out_dim * pq_k + 8ull : 0) + 8;
   if (expected != size) {
     return Status::Corruption(what + ": " + std::to_string(size) + " bytes, expected " +
                               std::to_string(expected));
@@ -492,8 +521,15 @@ Expected<DescriptorCodec> DescriptorCodec::Load(const std::string& encoding, con
     c.pq_k_ = static_cast<int>(pq_k);
     c.pq_centroids_.create(c.pq_m_ * c.pq_k_, c.output_dim_ / c.pq_m_, CV_32F);
     std::memcpy(c.pq_centroids_.ptr<float>(), p, 4ull * out_dim * pq_k);
+    p += 4ull * out_dim * pq_k;
     if (!cv::checkRange(c.pq_centroids_)) {
       return Status::Corruption(what + ": PQ centroids are not finite");
+    }
+    std::memcpy(&c.pq_mean_residual_sq_, p, 4);
+    std::memcpy(&c.pq_mean_distortion_sq_, p + 4, 4);
+    if (!(c.pq_mean_residual_sq_ >= 0) || !(c.pq_mean_distortion_sq_ >= 0) ||
+        !std::isfinite(c.pq_mean_residual_sq_) || !std::isfinite(c.pq_mean_distortion_sq_)) {
+      return Status::Corruption(what + ": PQ distance corrections are negative or not finite");
     }
   }
   return c;

@@ -25,7 +25,10 @@
 //   char magic[4] = "HCB1"; uint32 input_dim; uint32 output_dim; uint32 flags (bit 0: PCA,
 //   bit 1: u8, bit 2: PQ); if PCA: float32 mean[input_dim], float32 basis[output_dim][input_dim]
 //   (row-major); if u8: float32 step, float32 offset[output_dim]; if PQ: uint32 M, uint32 K,
-//   float32 centroids[M][K][output_dim / M]; uint64 XXH3-64 of all preceding bytes.
+//   float32 centroids[M][K][output_dim / M], float32 mean_residual_sq (mean over the training rows
+//   of the squared norm outside the PCA sub-space; 0 without PCA), float32 mean_distortion_sq
+//   (mean squared PQ reconstruction error of the training rows); uint64 XXH3-64 of all preceding
+//   bytes.
 // output_dim is the projected dimension (D for PCA, else input_dim); with PQ, M divides it.
 #pragma once
 
@@ -87,7 +90,10 @@ class DescriptorCodec {
   // The float values the last stage quantizes: rows of `descriptors` (CV_32F, input_dim columns)
   // after the PCA projection (a copy of them without PCA); CV_32F, output_dim columns. ADC search
   // compares these with the PQ centroids.
-  Expected<cv::Mat> Project(const cv::Mat& descriptors) const;
+  // When `residual_sq` is not null it receives, per row, the squared norm of the part of the
+  // centred row that the PCA drops (zeros without PCA).
+  Expected<cv::Mat> Project(const cv::Mat& descriptors,
+                            std::vector<float>* residual_sq = nullptr) const;
   // Reconstructs Project()'s values from encoded rows (the output of Encode()): the identity for
   // float encodings, step * q + offset for u8, the concatenated centroids for PQ. InvalidArgument
   // for a matrix of the wrong type or width, or a PQ code >= K.
@@ -112,6 +118,11 @@ class DescriptorCodec {
   int pq_subvector_dim() const { return pq_m_ > 0 ? output_dim_ / pq_m_ : 0; }
   // PQ: centroid k of sub-quantizer m, pq_subvector_dim() floats; requires m < M, k < K.
   const float* pq_centroid(int m, int k) const { return pq_centroids_.ptr<float>(m * pq_k_ + k); }
+  // PQ: mean over the training rows of the squared norm the PCA drops (0 without PCA), and of
+  // the squared PQ reconstruction error; the two terms of an unbiased full-space distance
+  // estimate (features/pq_search.h).
+  float pq_mean_residual_sq() const { return pq_mean_residual_sq_; }
+  float pq_mean_distortion_sq() const { return pq_mean_distortion_sq_; }
 
  private:
   // Learns the PQ centroids of `projected` (rows after PCA) into pq_centroids_.
@@ -126,6 +137,7 @@ class DescriptorCodec {
   cv::Mat offset_;  // 1 x output_dim CV_32F.
   int pq_m_ = 0, pq_k_ = 0;
   cv::Mat pq_centroids_;  // (M * K) x (output_dim / M) CV_32F; row m * K + k.
+  float pq_mean_residual_sq_ = 0.0f, pq_mean_distortion_sq_ = 0.0f;
 };
 
 }  // namespace helimap::features

@@ -8,7 +8,7 @@
 namespace helimap::features {
 
 Expected<PqSearcher> PqSearcher::Create(const DescriptorCodec& codec, const uint8_t* codes,
-                                        size_t codes_size) {
+                                        size_t codes_size, const PqSearchOptions& options) {
   if (!codec.product_quantized()) {
     return Status::InvalidArgument("PQ search: encoding '" + codec.encoding() +
                                    "' is not a product quantization");
@@ -34,13 +34,33 @@ Expected<PqSearcher> PqSearcher::Create(const DescriptorCodec& codec, const uint
   s.codec_ = codec;
   s.codes_.assign(codes, codes + codes_size);
   s.num_codes_ = static_cast<int>(codes_size / m);
+  s.options_ = options;
   return s;
 }
 
 Expected<std::vector<std::vector<Neighbor>>> PqSearcher::KnnSearch(const cv::Mat& queries,
                                                                    int k) const {
+  return Search(queries, k, options_.distance == PqDistance::kFullSpaceEstimate);
+}
+
+bool PqSearcher::PassesRatioTest(float d1, float d2, double ratio) const {
+  if (!options_.ratio_test_correction) {
+    return static_cast<double>(d1) < ratio * static_cast<double>(d2);
+  }
+  // Equal distances (e.g. identical codes) are ambiguous whatever the correction says.
+  if (!(d1 < d2)) return false;
+  const double xi = codec_.pq_mean_distortion_sq();
+  const double a = std::max(static_cast<double>(d1) * d1 - xi, 0.0);
+  const double b = static_cast<double>(d2) * d2 + xi;
+  return std::sqrt(a) < ratio * std::sqrt(b);
+}
+
+Expected<std::vector<std::vector<Neighbor>>> PqSearcher::Search(const cv::Mat& queries, int k,
+                                                                bool full) const {
   if (k < 1) return Status::InvalidArgument("PQ search: k must be >= 1");
-  HELIMAP_ASSIGN_OR_RETURN(const cv::Mat projected, codec_.Project(queries));
+  std::vector<float> residual_sq;
+  HELIMAP_ASSIGN_OR_RETURN(const cv::Mat projected, codec_.Project(queries, &residual_sq));
+  const float database_terms = codec_.pq_mean_residual_sq() + codec_.pq_mean_distortion_sq();
   const int m = codec_.pq_subquantizers(), kc = codec_.pq_centroids();
   const int sub = codec_.pq_subvector_dim();
   const int keep = std::min(k, num_codes_);
@@ -76,7 +96,10 @@ Expected<std::vector<std::vector<Neighbor>>> PqSearcher::KnnSearch(const cv::Mat
       }
       std::vector<Neighbor>& n = out[static_cast<size_t>(q)];
       n.reserve(best.size());
-      for (const auto& [d2, row] : best) n.push_back({row, std::sqrt(std::max(d2, 0.0f))});
+      const float offset = full ? residual_sq[q] + database_terms : 0.0f;
+      for (const auto& [d2, row] : best) {
+        n.push_back({row, std::sqrt(std::max(d2 + offset, 0.0f))});
+      }
     }
   });
   return out;
@@ -85,7 +108,20 @@ Expected<std::vector<std::vector<Neighbor>>> PqSearcher::KnnSearch(const cv::Mat
 Expected<std::vector<cv::DMatch>> PqSearcher::Match(const cv::Mat& queries, const MatcherOptions& o,
                                                     MatchStats* stats) const {
   HELIMAP_RETURN_IF_ERROR(o.Check());
-  HELIMAP_ASSIGN_OR_RETURN(auto knn, KnnSearch(queries, o.ratio_test ? 2 : 1));
+  // Ratios are tested on reconstruction distances; reported distances follow options_.distance.
+  HELIMAP_ASSIGN_OR_RETURN(const auto recon, Search(queries, o.ratio_test ? 2 : 1, false));
+  const bool full = options_.distance == PqDistance::kFullSpaceEstimate;
+  std::vector<float> residual_sq;
+  HELIMAP_ASSIGN_OR_RETURN(const cv::Mat projected, codec_.Project(queries, &residual_sq));
+  auto knn = recon;
+  if (full) {
+    const float database_terms = codec_.pq_mean_residual_sq() + codec_.pq_mean_distortion_sq();
+    for (size_t q = 0; q < knn.size(); ++q) {
+      for (Neighbor& n : knn[q]) {
+        n.distance = std::sqrt(n.distance * n.distance + residual_sq[q] + database_terms);
+      }
+    }
+  }
   MatchStats s;
   s.num_queries = static_cast<int>(knn.size());
   float min_distance = std::numeric_limits<float>::infinity();
@@ -102,7 +138,7 @@ Expected<std::vector<cv::DMatch>> PqSearcher::Match(const cv::Mat& queries, cons
     const auto& n = knn[q];
     if (n.empty()) continue;
     if (o.ratio_test && n.size() >= 2 &&
-        !(static_cast<double>(n[0].distance) < o.ratio * static_cast<double>(n[1].distance))) {
+        !PassesRatioTest(recon[q][0].distance, recon[q][1].distance, o.ratio)) {
       continue;
     }
     ++s.num_after_ratio;
@@ -113,8 +149,8 @@ Expected<std::vector<cv::DMatch>> PqSearcher::Match(const cv::Mat& queries, cons
     matches.emplace_back(static_cast<int>(q), n[0].train_index, n[0].distance);
   }
   if (o.cross_check && !matches.empty()) {
-    // The nearest query of each matched code's reconstruction, by the same (projected) distance.
-    HELIMAP_ASSIGN_OR_RETURN(const cv::Mat projected, codec_.Project(queries));
+    // The nearest query of each matched code, by the same distance (the per-query residual term
+    // matters here; the database terms are common to all queries).
     const int m = codec_.pq_subquantizers();
     std::vector<cv::DMatch> mutual;
     for (const cv::DMatch& match : matches) {
@@ -125,7 +161,8 @@ Expected<std::vector<cv::DMatch>> PqSearcher::Match(const cv::Mat& queries, cons
       int best = -1;
       double best_d = std::numeric_limits<double>::infinity();
       for (int q = 0; q < projected.rows; ++q) {
-        const double d = cv::norm(projected.row(q), y, cv::NORM_L2SQR);
+        const double d =
+            cv::norm(projected.row(q), y, cv::NORM_L2SQR) + (full ? residual_sq[q] : 0);
         if (d < best_d) {
           best_d = d;
           best = q;

@@ -12,9 +12,26 @@
 // search is exhaustive over the codes (a tile holds thousands of landmarks, not millions), so the
 // neighbours are the exact k nearest reconstructions.
 //
-// With PCA, distances are measured in the projected space: the query's component outside the PCA
-// sub-space adds the same constant to every squared distance of that query and is left out, so the
-// reported distance is sqrt(sum_m table[m][i_m]).
+// Reported distances (PqSearchOptions::distance). kReconstruction (default): sqrt(sum_m
+// table[m][i_m]), the exact distance to the reconstruction in the projected space.
+// kFullSpaceEstimate: an estimate of the distance to the original, unquantized descriptor in the
+// full input space, d^2 ~ sum_m table[m][i_m] + r(x) + E[r(y)] + E[xi(y)], with r(x) the squared
+// norm of the query outside the PCA sub-space (exact, per query), E[r(y)] the mean of the same
+// over the codec's training rows and E[xi(y)] their mean squared PQ error (Jegou et al., Sec.
+// III-D, one mean for all cells; both means are stored in the codebook). Those terms are the same
+// for every code of a query: neighbours and their order do not depend on the choice.
+//
+// Lowe's ratio test on ADC distances. The reconstruction distance is biased in opposite ways for
+// the two neighbours the test compares: when the query x is a noisy view of the nearest code's
+// source y1, ||x - q(y1)||^2 ~ ||x - y1||^2 + xi (the quantization error adds to the noise);
+// for an unrelated second neighbour, ||x - q(y2)||^2 ~ ||x - y2||^2 - xi on average (q(y2) is
+// the mean of its cell). Both push d1/d2 towards 1, so a threshold tuned on raw descriptors
+// rejects many correct matches. Match() therefore tests, under the hypothesis it is deciding
+// ("the first is the match, the second is not"), the corrected estimates
+//   sqrt(max(d1^2 - xi, 0)) < ratio * sqrt(d2^2 + xi),   xi = E[xi(y)] of the codec,
+// on reconstruction distances (PqSearchOptions::ratio_test_correction, on by default).
+// bench/tiler/recall_bench.cc measures the effect on real SURF matches: with pca32_pq16 it keeps
+// 99% of the geometrically correct matches of raw descriptors, against 95% without the correction.
 #pragma once
 
 #include <cstddef>
@@ -29,6 +46,20 @@
 
 namespace helimap::features {
 
+// Which distance KnnSearch() and Match() report (see the header comment).
+enum class PqDistance {
+  kReconstruction,     // To the code's reconstruction, in the codec's projected space.
+  kFullSpaceEstimate,  // Estimated distance to the unquantized descriptor, in the input space.
+};
+
+// How a PqSearcher reports distances and tests ratios.
+struct PqSearchOptions {
+  PqDistance distance = PqDistance::kReconstruction;  // Distances KnnSearch()/Match() report.
+  // Match(): ratio test on distortion-corrected estimates (header comment) rather than on the raw
+  // reconstruction distances.
+  bool ratio_test_correction = true;
+};
+
 // An ADC searcher over one set of PQ codes (e.g. one tile). Immutable after Create(); const
 // methods are thread-safe. Holds a copy of the codes (M bytes per row) and of the codec.
 class PqSearcher {
@@ -37,30 +68,43 @@ class PqSearcher {
   // Encode() writes them). InvalidArgument when the codec is not a PQ codec; Corruption when the
   // byte count is not a whole number of rows or a code is >= the codec's K.
   static Expected<PqSearcher> Create(const DescriptorCodec& codec, const uint8_t* codes,
-                                     size_t codes_size);
+                                     size_t codes_size,
+                                     const PqSearchOptions& options = PqSearchOptions());
 
   // Up to `k` (>= 1) nearest codes of every query row (CV_32F, codec.input_dim() columns: raw
-  // query descriptors, projected here), closest first; ties go to the lower row. Distances are
-  // Euclidean in the codec's projected space (see the header comment). Deterministic, parallel
-  // over queries. InvalidArgument for a wrong matrix or k < 1.
+  // query descriptors, projected here), closest first; ties go to the lower row. Distances as
+  // chosen at Create() (see the header comment). Deterministic, parallel over queries.
+  // InvalidArgument for a wrong matrix or k < 1.
   Expected<std::vector<std::vector<Neighbor>>> KnnSearch(const cv::Mat& queries, int k) const;
 
-  // The filtered matches of Matcher::Match() (ratio test, min-distance filter, cross check) on ADC
-  // distances, one per surviving query, in query order (queryIdx = query row, trainIdx = code
-  // row). The cross check keeps a match when the query is the nearest of all queries to the
-  // code's reconstruction, by the same distance. The index fields of `options` are ignored;
-  // InvalidArgument when options.Check() fails. `stats` may be null.
+  // The filtered matches of Matcher::Match() (ratio test as PassesRatioTest(), min-distance
+  // filter, cross check) on ADC distances, one per surviving query, in query order (queryIdx =
+  // query row, trainIdx = code row, distance as KnnSearch()). The cross check keeps a match when
+  // the query is the nearest of all queries to the code's reconstruction, by the same distance.
+  // The index fields of `options` are ignored; InvalidArgument when options.Check() fails.
+  // `stats` may be null.
   Expected<std::vector<cv::DMatch>> Match(const cv::Mat& queries, const MatcherOptions& options,
                                           MatchStats* stats = nullptr) const;
+
+  // Lowe's ratio test between the nearest and second-nearest reconstruction distances d1 <= d2
+  // (PqDistance::kReconstruction, e.g. merged over several tiles with the same codec): with
+  // ratio_test_correction, on the corrected estimates of the header comment and only when
+  // d1 < d2 (a tie, such as two identical codes, is ambiguous), else d1 < ratio * d2.
+  bool PassesRatioTest(float d1, float d2, double ratio) const;
 
   // Number of codes (train rows).
   int size() const { return num_codes_; }
   const DescriptorCodec& codec() const { return codec_; }
 
  private:
+  // KnnSearch() with the distance kind explicit (`full`: kFullSpaceEstimate).
+  Expected<std::vector<std::vector<Neighbor>>> Search(const cv::Mat& queries, int k,
+                                                      bool full) const;
+
   DescriptorCodec codec_;
   std::vector<uint8_t> codes_;
   int num_codes_ = 0;
+  PqSearchOptions options_;
 };
 
 // One-call form for a tile: loads the codec from the tile's `encoding` and `codebook`

@@ -99,10 +99,10 @@ TEST(DescriptorCodec, ProductQuantizerTrainsDeterministicallyAndRoundTrips) {
     EXPECT_EQ(a->EncodedRowBytes(), 8u);
     const std::vector<uint8_t> book = a->SerializeCodebook();
     EXPECT_EQ(book, b->SerializeCodebook()) << name;
-    // 16 header + (PCA mean + basis) + 8 PQ header + M*K*sub floats + 8 checksum.
+    // 16 header + (PCA mean + basis) + 8 PQ header + M*K*sub floats + 2 corrections + checksum.
     const size_t out_dim = std::string(name) == "pq8" ? 64 : 32;
     const size_t pca_bytes = out_dim == 64 ? 0 : 4 * 64 * (1 + 32);
-    EXPECT_EQ(book.size(), 16 + pca_bytes + 8 + 4 * out_dim * 64 + 8);
+    EXPECT_EQ(book.size(), 16 + pca_bytes + 8 + 4 * out_dim * 64 + 8 + 8);
     auto loaded = DescriptorCodec::Load(name, book.data(), book.size());
     ASSERT_TRUE(loaded.ok()) << loaded.status().ToString();
     EXPECT_EQ(loaded->SerializeCodebook(), book);

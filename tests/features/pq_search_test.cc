@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 #include <opencv2/core/utility.hpp>
 #include <vector>
@@ -75,6 +76,49 @@ TEST(PqSearch, AdcDistancesAreExactDistancesToTheReconstructions) {
       EXPECT_EQ(n[0].train_index, all[0].second);
     }
   }
+}
+
+TEST(PqSearch, FullSpaceEstimateAddsTheDroppedTermsAndTracksTrueDistances) {
+  const Fixture f = Make("pca32_pq8", 1500);
+  EXPECT_GT(f.codec.pq_mean_residual_sq(), 0.0f);
+  EXPECT_GT(f.codec.pq_mean_distortion_sq(), 0.0f);
+  auto recon = PqSearcher::Create(f.codec, f.codes.data, f.codes.total());
+  PqSearchOptions full_options;
+  full_options.distance = PqDistance::kFullSpaceEstimate;
+  auto full = PqSearcher::Create(f.codec, f.codes.data, f.codes.total(), full_options);
+  ASSERT_TRUE(recon.ok() && full.ok());
+  const cv::Mat queries = Clustered(200, 21);  // Unrelated rows: their distances are "typical".
+  auto a = recon->KnnSearch(queries, 20);
+  auto b = full->KnnSearch(queries, 20);
+  ASSERT_TRUE(a.ok() && b.ok());
+  std::vector<float> residual;
+  ASSERT_TRUE(f.codec.Project(queries, &residual).ok());
+  double ratio_sum = 0;
+  int n = 0;
+  for (int q = 0; q < queries.rows; ++q) {
+    for (size_t j = 0; j < (*a)[q].size(); ++j) {
+      // Same neighbours, same order; squared distances differ by the per-query constant.
+      ASSERT_EQ((*a)[q][j].train_index, (*b)[q][j].train_index);
+      const double da = (*a)[q][j].distance;
+      const double db = (*b)[q][j].distance;
+      EXPECT_NEAR(db * db - da * da,
+                  residual[q] + f.codec.pq_mean_residual_sq() + f.codec.pq_mean_distortion_sq(),
+                  1e-3 * db * db);
+      const double truth = cv::norm(queries.row(q), f.train.row((*b)[q][j].train_index));
+      ratio_sum += db * db / (truth * truth);
+      ++n;
+    }
+  }
+  // On average the estimate is close to the true squared distance (the reconstruction distance is
+  // biased low: it drops the PCA residual and the quantization error).
+  EXPECT_NEAR(ratio_sum / n, 1.0, 0.15);
+  double recon_ratio = 0;
+  for (int q = 0; q < queries.rows; ++q) {
+    const double da = (*a)[q][0].distance;
+    const double truth = cv::norm(queries.row(q), f.train.row((*a)[q][0].train_index));
+    recon_ratio += da * da / (truth * truth);
+  }
+  EXPECT_LT(recon_ratio / queries.rows, 0.9);
 }
 
 TEST(PqSearch, FindsTheSourceRowOfNoisyCopies) {
@@ -154,6 +198,47 @@ TEST(PqSearch, MatchAppliesTheRatioTestAndCrossCheck) {
   EXPECT_EQ((*mutual)[0].queryIdx, 0);
   o.ratio = 0;
   EXPECT_EQ(searcher->Match(pair, o).status().code(), StatusCode::kInvalidArgument);
+}
+
+TEST(PqSearch, RatioTestCorrectionFollowsItsFormulaAndKeepsMoreMatches) {
+  const Fixture f = Make("pca32_pq8", 1500);
+  auto corrected = PqSearcher::Create(f.codec, f.codes.data, f.codes.total());
+  PqSearchOptions plain_options;
+  plain_options.ratio_test_correction = false;
+  plain_options.distance = PqDistance::kFullSpaceEstimate;
+  auto plain = PqSearcher::Create(f.codec, f.codes.data, f.codes.total(), plain_options);
+  ASSERT_TRUE(corrected.ok() && plain.ok());
+  const double xi = f.codec.pq_mean_distortion_sq();
+  ASSERT_GT(xi, 0.0);
+  // A pair on each side of the corrected threshold, both failing the plain test.
+  const float d2 = 1.0f;
+  const double limit_sq = 0.64 * (1.0 + xi) + xi;  // d1^2 at which the corrected test flips.
+  const float inside = static_cast<float>(std::sqrt(limit_sq) * 0.99);
+  const float outside = static_cast<float>(std::sqrt(limit_sq) * 1.01);
+  ASSERT_GT(inside, 0.8f);
+  EXPECT_TRUE(corrected->PassesRatioTest(inside, d2, 0.8));
+  EXPECT_FALSE(corrected->PassesRatioTest(outside, d2, 0.8));
+  EXPECT_FALSE(plain->PassesRatioTest(inside, d2, 0.8));
+  EXPECT_TRUE(plain->PassesRatioTest(0.79f, d2, 0.8));
+  // Match(): the corrected test keeps a superset; reported distances follow the distance kind.
+  const cv::Mat queries = Noisy(f.train.rowRange(0, 300), 0.05, 23);
+  MatcherOptions o;
+  auto a = corrected->Match(queries, o);
+  auto b = plain->Match(queries, o);
+  ASSERT_TRUE(a.ok() && b.ok());
+  EXPECT_GT(a->size(), b->size());
+  size_t j = 0;
+  for (const cv::DMatch& m : *b) {
+    while (j < a->size() && (*a)[j].queryIdx < m.queryIdx) ++j;
+    ASSERT_LT(j, a->size());
+    EXPECT_EQ((*a)[j].queryIdx, m.queryIdx);
+    EXPECT_EQ((*a)[j].trainIdx, m.trainIdx);
+  }
+  auto full_knn = plain->KnnSearch(queries, 1);
+  ASSERT_TRUE(full_knn.ok());
+  for (const cv::DMatch& m : *b) {
+    EXPECT_FLOAT_EQ(m.distance, (*full_knn)[m.queryIdx][0].distance);
+  }
 }
 
 TEST(PqSearch, RejectsBadInput) {
