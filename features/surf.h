@@ -35,25 +35,35 @@
 // positions (bilinear interpolation of the integral image, which is exact for box integrals).
 // U-SURF (`upright`) skips this and sets angle = -1.
 //
-// Descriptor (section 4.2): a square window of side 20s, rotated to the orientation, is split into
-// 4x4 sub-regions; each contributes (sum dx, sum dy, sum |dx|, sum |dy|) of Haar responses of side
-// 2s sampled 5x5 times, weighted by a Gaussian of sigma 3.3s centred on the keypoint (64 values).
-// As in OpenCV, the rotated window is first resampled to 21x21 cells of side s (each the exact
-// mean over an s x s box, from the integral image) and the Haar responses are cell differences.
-// With `extended` the dx sums are split by the sign of dy and the dy sums by the sign of dx
-// (128 values). The vector is L2-normalized. The sign of the Laplacian (Dxx + Dyy) is stored in
-// cv::KeyPoint::class_id: +1 for a dark blob on a brighter background, -1 for a bright blob, so
-// that a matcher can skip pairs of opposite contrast.
+// Descriptor: the M-SURF layout of Agrawal, Konolige and Blas (CenSurE, ECCV 2008), used by
+// OpenSURF and KAZE, instead of the paper's section 4.2 layout (OpenCV's): a square window of side
+// 24s, rotated to the orientation, holds 24 x 24 Haar responses of side 2s, s apart; 4 x 4
+// sub-regions of 9 x 9 responses start every 5 responses (neighbours overlap by 4), each
+// contributes (sum dx, sum dy, sum |dx|, sum |dy|) under a Gaussian of sigma 2.5s centred on the
+// sub-region, and the 16 sub-region vectors are weighted by a Gaussian of sigma 1.5 sub-regions
+// (64 values). The overlap and the per-region weights make the descriptor change smoothly with
+// small errors of position, scale and angle; on the bench (bench/features) this removes about
+// half of the wrong matches of the paper's 20s layout (disjoint 5s sub-regions, one Gaussian of
+// sigma 3.3s) for about 2 us more per keypoint. As in OpenCV, the rotated window is resampled to
+// cells of side s (each the exact mean over an axis-aligned s x s box, from the integral image;
+// boxes past the image border are shifted inside it) and the Haar responses are cell
+// differences. With `extended` the dx sums are split by the sign of dy and the dy sums by the
+// sign of dx (128 values). The vector is L2-normalized. The sign of the Laplacian (Dxx + Dyy) is
+// stored in cv::KeyPoint::class_id: +1 for a dark blob on a brighter background, -1 for a bright
+// blob, so that a matcher can skip pairs of opposite contrast.
 //
 // Determinism: the work is split into a fixed set of tasks that does not depend on the thread
 // count, every task writes its own output, and results are merged in a fixed order, so keypoints
 // and descriptors are byte-identical for any `num_threads` and across runs of the same binary.
-// The hot loop has an AVX2 clone that performs the same IEEE operations (no FMA) as the baseline,
-// and atan2 is a fixed polynomial; cos/sin of the keypoint angle come from libm, so a different
-// libm or compiler (e.g. aarch64 with FMA contraction) may differ in the last bits.
+// Every floating-point step is a fixed sequence of IEEE operations: the hot loops have SSE2 and
+// AVX2 forms that perform the same operations (no FMA) as their scalar remainders, atan2 is a
+// fixed polynomial and the window direction is used as a unit vector (no cos/sin), so no libm
+// variant is involved; another compiler or architecture (e.g. aarch64 with FMA contraction) may
+// still differ in the last bits.
 //
-// Cost: about 65 ms per 1600x1200 image for the scale space on one core, plus about 20 us per
-// keypoint (orientation and descriptor); OpenCV's SIFT takes 3-4x longer (bench/features/).
+// Cost (one core of the 2-core development VM, bench/features): the scale space and detection
+// take about 12 ms for 640x480 and 80 ms for 1600x1200; orientation about 3 us and the descriptor
+// about 6 us per keypoint. OpenCV's SIFT takes 4-5x longer at both sizes.
 #pragma once
 
 #include <opencv2/core.hpp>

@@ -25,10 +25,17 @@
 namespace helimap::features::surf_internal {
 namespace {
 
-constexpr int kOriRadius = 6;          // Orientation samples within radius 6s (paper 4.1).
-constexpr double kOriSigma = 2.0;      // Gaussian weight of orientation samples, in units of s.
-constexpr int kPatchSize = 20;         // Descriptor window side, in units of s (paper 4.2).
-constexpr double kDescSigma = 3.3;     // Gaussian weight of descriptor samples, in units of s.
+constexpr int kOriRadius = 6;      // Orientation samples within radius 6s (paper 4.1).
+constexpr double kOriSigma = 2.0;  // Gaussian weight of orientation samples, in units of s.
+// Descriptor layout (M-SURF, see DescribeWindow): a window of kDescResponses x kDescResponses
+// Haar responses s apart, 4 x 4 sub-regions of kSubResponses x kSubResponses responses starting
+// every kSubStride responses (so neighbours overlap by kSubResponses - kSubStride).
+constexpr int kDescResponses = 24;  // Window side in units of s.
+constexpr int kSubResponses = 9;    // Sub-region side in units of s.
+constexpr int kSubStride = 5;       // Sub-region spacing in units of s.
+constexpr double kSubSigma = 2.5;   // Gaussian weight within a sub-region, in units of s.
+constexpr double kGridSigma = 1.5;  // Gaussian weight of the sub-regions, in sub-region spacings.
+static_assert(3 * kSubStride + kSubResponses == kDescResponses, "4 sub-regions span the window");
 constexpr int kKeypointsPerTask = 64;  // Keypoints described per task.
 constexpr int kChunk = 64;             // Boxes per pass of SampleBoxMeans (buffers stay in L1).
 
@@ -63,19 +70,29 @@ const OrientationTable& OrientationSamples() {
   return table;
 }
 
-const float* DescriptorWeights() {
-  static const std::vector<float> weights = [] {
-    std::vector<float> w(kPatchSize * kPatchSize);
-    const double c = (kPatchSize - 1) / 2.0;
-    for (int i = 0; i < kPatchSize; ++i) {
-      for (int j = 0; j < kPatchSize; ++j) {
-        const double d2 = (i - c) * (i - c) + (j - c) * (j - c);
-        w[i * kPatchSize + j] = static_cast<float>(std::exp(-d2 / (2.0 * kDescSigma * kDescSigma)));
+// Weights of the descriptor: within a sub-region (separable, per response row or column, centred
+// on the sub-region) and of the 16 sub-regions (centred on the window).
+struct DescriptorWeightTable {
+  float sub[kSubResponses];
+  float grid[16];
+};
+
+const DescriptorWeightTable& DescriptorWeights() {
+  static const DescriptorWeightTable table = [] {
+    DescriptorWeightTable t;
+    const double c = (kSubResponses - 1) / 2.0;
+    for (int r = 0; r < kSubResponses; ++r) {
+      t.sub[r] = static_cast<float>(std::exp(-(r - c) * (r - c) / (2.0 * kSubSigma * kSubSigma)));
+    }
+    for (int ci = 0; ci < 4; ++ci) {
+      for (int cj = 0; cj < 4; ++cj) {
+        const double d2 = (ci - 1.5) * (ci - 1.5) + (cj - 1.5) * (cj - 1.5);
+        t.grid[ci * 4 + cj] = static_cast<float>(std::exp(-d2 / (2.0 * kGridSigma * kGridSigma)));
       }
     }
-    return w;
+    return t;
   }();
-  return weights.data();
+  return table;
 }
 
 // Minimax odd polynomial for atan on [0, 1] (max error 1e-5 rad), in the ratio a = min / max.
@@ -492,13 +509,21 @@ double DominantOrientation(const IntegralImage& integral, double cx, double cy, 
 
 void DescribeWindow(const IntegralImage& integral, double cx, double cy, double s, double cos_a,
                     double sin_a, bool extended, float* vec) {
-  // The 20s window is resampled on a grid of step s along the rotated axes (each sample the mean
-  // over an s x s box, like OpenCV's INTER_AREA reduction of its window to 20 x 20), then Haar
-  // responses of side 2s are differences of adjacent samples (paper 4.2: dx along the keypoint
-  // direction, dy across it).
-  constexpr int kN = kPatchSize + 1;
+  // Layout: M-SURF (Agrawal, Konolige, Blas, "CenSurE", ECCV 2008; also OpenSURF and KAZE) rather
+  // than the paper's 20s window of 4 x 4 disjoint 5s x 5s sub-regions under one Gaussian of
+  // sigma 3.3s (Bay et al. 4.2, OpenCV): a 24s window, sub-regions of 9s x 9s every 5s (4s of
+  // overlap), each weighted by its own Gaussian of sigma 2.5s, and the 16 sub-region vectors by
+  // a Gaussian of sigma 1.5 sub-regions. Responses near a sub-region boundary change the
+  // descriptor gradually instead of jumping between cells, which makes it markedly more robust
+  // to small errors of position, scale and angle (bench/features: about half the wrong matches).
+  //
+  // Sampling: the window is resampled on a grid of step s along the rotated axes, each sample
+  // the mean over an axis-aligned s x s box (like OpenCV's INTER_AREA reduction of its window),
+  // and the Haar responses of side 2s are differences of adjacent samples: dx along the keypoint
+  // direction, dy across it.
+  constexpr int kM = kDescResponses, kN = kM + 1;
   float xs[kN * kN], ys[kN * kN], patch[kN * kN];
-  const double c = kPatchSize / 2.0;
+  const double c = kM / 2.0;
   // Grid steps along the keypoint direction (j) and across it (i).
   const float ux = static_cast<float>(s * cos_a), uy = static_cast<float>(s * sin_a);
   for (int i = 0; i < kN; ++i) {
@@ -510,51 +535,78 @@ void DescribeWindow(const IntegralImage& integral, double cx, double cy, double 
     }
   }
   SampleBoxMeans(integral, xs, ys, kN * kN, static_cast<float>(s), patch);
-
-  const float* weights = DescriptorWeights();
-  float dx[kPatchSize * kPatchSize], dy[kPatchSize * kPatchSize];
-  for (int i = 0; i < kPatchSize; ++i) {
+  const DescriptorWeightTable& weights = DescriptorWeights();
+  const float* g1 = weights.sub;
+  const float* g2 = weights.grid;
+  constexpr int kSub = kSubResponses, kSubStep = kSubStride;
+  // Haar responses of side 2s centred between the samples.
+  alignas(16) float tx[kM * kM], ty[kM * kM];
+  for (int i = 0; i < kM; ++i) {
     const float* p0 = patch + i * kN;
     const float* p1 = p0 + kN;
-    const float* wr = weights + i * kPatchSize;
-    for (int j = 0; j < kPatchSize; ++j) {
-      dx[i * kPatchSize + j] = ((p0[j + 1] - p0[j]) + (p1[j + 1] - p1[j])) * wr[j];
-      dy[i * kPatchSize + j] = ((p1[j] - p0[j]) + (p1[j + 1] - p0[j + 1])) * wr[j];
+    for (int j = 0; j < kM; ++j) {
+      tx[i * kM + j] = (p0[j + 1] - p0[j]) + (p1[j + 1] - p1[j]);
+      ty[i * kM + j] = (p1[j] - p0[j]) + (p1[j + 1] - p0[j + 1]);
     }
   }
-  const int dims = extended ? 128 : 64;
-  std::fill(vec, vec + dims, 0.0f);
+  // Per response the summed components as 4-lane groups: (dx, dy, |dx|, |dy|), or with
+  // `extended` (dx, |dx|) split by the sign of dy and (dy, |dy|) split by the sign of dx.
+  const int groups = extended ? 2 : 1;
+  alignas(16) float comp[kM * kM][2][4];
+  for (int k = 0; k < kM * kM; ++k) {
+    const float x = tx[k], y = ty[k];
+    if (extended) {
+      const bool y_pos = y >= 0.0f, x_pos = x >= 0.0f;
+      float* a = comp[k][0];
+      float* b = comp[k][1];
+      a[0] = y_pos ? x : 0.0f;
+      a[1] = y_pos ? std::abs(x) : 0.0f;
+      a[2] = y_pos ? 0.0f : x;
+      a[3] = y_pos ? 0.0f : std::abs(x);
+      b[0] = x_pos ? y : 0.0f;
+      b[1] = x_pos ? std::abs(y) : 0.0f;
+      b[2] = x_pos ? 0.0f : y;
+      b[3] = x_pos ? 0.0f : std::abs(y);
+    } else {
+      float* a = comp[k][0];
+      a[0] = x;
+      a[1] = y;
+      a[2] = std::abs(x);
+      a[3] = std::abs(y);
+    }
+  }
+  // Separable weights: along x within each band of 9 columns, then along y.
+  alignas(16) float partial[kM][4][2][4];
+  for (int y = 0; y < kM; ++y) {
+    for (int cj = 0; cj < 4; ++cj) {
+      for (int grp = 0; grp < groups; ++grp) {
+        float acc[4] = {};
+        for (int q = 0; q < kSub; ++q) {
+          const float* v = comp[y * kM + cj * kSubStep + q][grp];
+          const float g = g1[q];
+          for (int k = 0; k < 4; ++k) acc[k] += g * v[k];
+        }
+        for (int k = 0; k < 4; ++k) partial[y][cj][grp][k] = acc[k];
+      }
+    }
+  }
   float* cell = vec;
   for (int ci = 0; ci < 4; ++ci) {
     for (int cj = 0; cj < 4; ++cj) {
-      float acc[8] = {};
-      for (int y = ci * 5; y < ci * 5 + 5; ++y) {
-        for (int x = cj * 5; x < cj * 5 + 5; ++x) {
-          const float tx = dx[y * kPatchSize + x], ty = dy[y * kPatchSize + x];
-          if (extended) {
-            // dx sums split by the sign of dy, dy sums by the sign of dx (branch-free).
-            const bool ty_pos = ty >= 0.0f, tx_pos = tx >= 0.0f;
-            acc[0] += ty_pos ? tx : 0.0f;
-            acc[1] += ty_pos ? std::abs(tx) : 0.0f;
-            acc[2] += ty_pos ? 0.0f : tx;
-            acc[3] += ty_pos ? 0.0f : std::abs(tx);
-            acc[4] += tx_pos ? ty : 0.0f;
-            acc[5] += tx_pos ? std::abs(ty) : 0.0f;
-            acc[6] += tx_pos ? 0.0f : ty;
-            acc[7] += tx_pos ? 0.0f : std::abs(ty);
-          } else {
-            acc[0] += tx;
-            acc[1] += ty;
-            acc[2] += std::abs(tx);
-            acc[3] += std::abs(ty);
-          }
+      const float w = g2[ci * 4 + cj];
+      for (int grp = 0; grp < groups; ++grp) {
+        float acc[4] = {};
+        for (int r = 0; r < kSub; ++r) {
+          const float* v = partial[ci * kSubStep + r][cj][grp];
+          const float g = g1[r];
+          for (int k = 0; k < 4; ++k) acc[k] += g * v[k];
         }
+        for (int k = 0; k < 4; ++k) cell[k] = acc[k] * w;
+        cell += 4;
       }
-      const int n = extended ? 8 : 4;
-      for (int k = 0; k < n; ++k) cell[k] = acc[k];
-      cell += n;
     }
   }
+  const int dims = extended ? 128 : 64;
   double sq = 0.0;
   for (int k = 0; k < dims; ++k) sq += static_cast<double>(vec[k]) * vec[k];
   const float scale = static_cast<float>(1.0 / (std::sqrt(sq) + FLT_EPSILON));
