@@ -2,6 +2,7 @@
 
 #include <iostream>
 #include <opencv2/imgcodecs.hpp>
+#include <optional>
 
 #include "base/cli.h"
 #include "base/file_util.h"
@@ -21,8 +22,11 @@ Status Run(int argc, const char* const* argv) {
   args.AddPositional("PKG", "the map package (.hmap)");
   args.AddOption("orbital", "the orbital image", "", true);
   args.AddOption("georef", "geo-reference JSON of the orbital image (default: beside it)");
+  args.AddOption("ortho",
+                 "the map's orthophoto (e.g. tiler orthomosaic; map_from_pixel JSON "
+                 "beside it); default: the package's tile ortho patches, if any");
   args.AddOption("roi", "region size W,H in metres (default: the images' ground footprint)");
-  args.AddOption("threshold", "shared-edge fraction at which a region passes", "0.5");
+  args.AddOption("threshold", "shared-edge fraction at which a region passes", "0.2");
   args.AddOption("tolerance", "edge end-point tolerance, orbital pixels", "2");
   args.AddOption("detector", "sift|surf", "sift");
   args.AddFlag("no-refine", "score only, do not correct");
@@ -74,7 +78,37 @@ Status Run(int argc, const char* const* argv) {
   HELIMAP_ASSIGN_OR_RETURN(featuredb::PackageReader reader,
                            featuredb::PackageReader::Open(pkg_path));
   HELIMAP_ASSIGN_OR_RETURN(featuredb::MapPackage package, reader.ReadAll());
-  Expected<OrbitalCheckReport> report = CheckOrbital(&package, orbital, georef, o);
+  std::optional<MapOrthophoto> ortho;
+  if (args.Has("ortho")) {
+    const std::string path = args.Get("ortho");
+    HELIMAP_ASSIGN_OR_RETURN(std::optional<MapGeoref> og, FindGeorefBeside(path));
+    if (!og) return Status::InvalidArgument(path + ": no map_from_pixel JSON found beside it");
+    cv::Mat img = cv::imread(path, cv::IMREAD_UNCHANGED);
+    if (img.empty() || img.depth() != CV_8U || (img.channels() != 3 && img.channels() != 4)) {
+      return Status::InvalidArgument(path + ": not a readable 8-bit BGR(A) image");
+    }
+    MapOrthophoto m;
+    if (img.channels() == 4) {
+      std::vector<cv::Mat> ch;
+      cv::split(img, ch);
+      m.alpha = ch[3];
+      cv::merge(std::vector<cv::Mat>{ch[0], ch[1], ch[2]}, m.bgr);
+    } else {
+      m.bgr = img;
+    }
+    m.map_from_pixel = og->world_from_pixel;
+    ortho = std::move(m);
+  } else {
+    Expected<MapOrthophoto> patches = OrthophotoFromTilePatches(package);
+    if (patches.ok()) {
+      ortho = std::move(*patches);
+    } else if (patches.status().code() != StatusCode::kNotFound) {
+      return patches.status().WithContext(pkg_path);
+    }
+  }
+  if (!ortho) std::cerr << "check-orbital: no orthophoto; rendering landmarks (less reliable)\n";
+  Expected<OrbitalCheckReport> report =
+      CheckOrbital(&package, orbital, georef, o, ortho ? &*ortho : nullptr);
   if (!report.ok()) return report.status().WithContext(pkg_path);
   std::cout << FormatReport(*report);
   if (args.Has("out")) {

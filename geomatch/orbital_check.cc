@@ -7,7 +7,9 @@
 #include <limits>
 #include <map>
 #include <opencv2/calib3d.hpp>
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <optional>
 
 #include "base/logging.h"
 #include "features/matcher.h"
@@ -103,6 +105,11 @@ Status OrbitalCheckOptions::Check() const {
   if (min_features < 3) return bad("min_features", ">= 3");
   if (min_landmarks < 1) return bad("min_landmarks", ">= 1");
   if (!(margin_m >= 0.0)) return bad("margin_m", ">= 0");
+  if (!(feature_margin_m >= 0.0)) return bad("feature_margin_m", ">= 0");
+  if (!(orbital_psf_px >= 0.0)) return bad("orbital_psf_px", ">= 0");
+  if (score_features < 3) return bad("score_features", ">= 3");
+  if (!(landmark_reach_m > 0.0)) return bad("landmark_reach_m", "> 0");
+  if (!(min_coverage >= 0.0 && min_coverage <= 1.0)) return bad("min_coverage", "in [0, 1]");
   if (!(ransac_threshold_px > 0.0)) return bad("ransac_threshold_px", "> 0");
   if (min_ransac_inliers < 3) return bad("min_ransac_inliers", ">= 3");
   if (!(max_correction_m > 0.0)) return bad("max_correction_m", "> 0");
@@ -278,9 +285,83 @@ cv::Mat RenderLandmarksTopDown(const featuredb::MapPackage& package,
   return image;
 }
 
+Expected<MapOrthophoto> OrthophotoFromTilePatches(const featuredb::MapPackage& package) {
+  struct Patch {
+    cv::Mat bgr, alpha;
+    double u0 = 0, v0 = 0;  // Patch origin on the grid of the first patch, pixels.
+  };
+  std::vector<Patch> patches;
+  std::array<double, 6> ref = {1, 0, 0, 0, 1, 0};
+  cv::Matx33d ref_inv;
+  double u_min = 1e300, v_min = 1e300, u_max = -1e300, v_max = -1e300;
+  for (size_t t = 0; t < package.tiles.size(); ++t) {
+    const featuredb::Tile& tile = package.tiles[t];
+    if (tile.ortho_patch.empty()) continue;
+    const std::string name = "tile " + std::to_string(tile.col) + "," + std::to_string(tile.row);
+    const cv::Mat raw = cv::imdecode(tile.ortho_patch, cv::IMREAD_UNCHANGED);
+    if (raw.empty() || raw.depth() != CV_8U || (raw.channels() != 3 && raw.channels() != 4)) {
+      return Status::InvalidArgument(name + ": ortho patch (" + tile.ortho_format +
+                                     ") does not decode to an 8-bit BGR(A) image");
+    }
+    const auto& a = tile.map_from_pixel;
+    if (patches.empty()) {
+      ref = a;
+      ref_inv = cv::Matx33d(a[0], a[1], a[2], a[3], a[4], a[5], 0, 0, 1).inv();
+    }
+    if (std::abs(a[0] - ref[0]) > 1e-9 * std::abs(ref[0]) + 1e-12 || a[1] != ref[1] ||
+        a[3] != ref[3] || std::abs(a[4] - ref[4]) > 1e-9 * std::abs(ref[4]) + 1e-12) {
+      return Status::InvalidArgument(name + ": ortho patch has a different pixel size or axes");
+    }
+    // Pixel (0, 0) of this patch (COLMAP) on the reference grid; must be a whole-pixel offset.
+    const cv::Vec3d o = ref_inv * cv::Vec3d(a[2], a[5], 1.0);
+    Patch p;
+    p.u0 = std::round(o[0]);
+    p.v0 = std::round(o[1]);
+    if (std::abs(p.u0 - o[0]) > 0.05 || std::abs(p.v0 - o[1]) > 0.05) {
+      return Status::InvalidArgument(name + ": ortho patch is not on the grid of the others");
+    }
+    if (raw.channels() == 4) {
+      std::vector<cv::Mat> ch;
+      cv::split(raw, ch);
+      p.alpha = ch[3];
+      cv::merge(std::vector<cv::Mat>{ch[0], ch[1], ch[2]}, p.bgr);
+    } else {
+      p.bgr = raw;
+      p.alpha = cv::Mat(raw.size(), CV_8U, cv::Scalar(255));
+    }
+    u_min = std::min(u_min, p.u0);
+    v_min = std::min(v_min, p.v0);
+    u_max = std::max(u_max, p.u0 + p.bgr.cols);
+    v_max = std::max(v_max, p.v0 + p.bgr.rows);
+    patches.push_back(std::move(p));
+  }
+  if (patches.empty()) return Status::NotFound("the package has no ortho patches");
+  const double cols = u_max - u_min, rows = v_max - v_min;
+  if (cols * rows > 400.0 * (1 << 20)) {
+    return Status::InvalidArgument("ortho patches span over 400 Mpixel");
+  }
+  MapOrthophoto out;
+  out.bgr = cv::Mat(static_cast<int>(rows), static_cast<int>(cols), CV_8UC3, cv::Scalar::all(0));
+  out.alpha = cv::Mat(out.bgr.size(), CV_8U, cv::Scalar(0));
+  for (const Patch& p : patches) {
+    const cv::Rect r(static_cast<int>(p.u0 - u_min), static_cast<int>(p.v0 - v_min), p.bgr.cols,
+                     p.bgr.rows);
+    // Patches overlap by the tiler's margin; a covered pixel is kept, never blended twice.
+    cv::Mat free_px = out.alpha(r) == 0;
+    cv::Mat take = free_px & (p.alpha > 0);
+    p.bgr.copyTo(out.bgr(r), take);
+    p.alpha.copyTo(out.alpha(r), take);
+  }
+  out.map_from_pixel = ref;
+  out.map_from_pixel[2] = ref[0] * u_min + ref[1] * v_min + ref[2];
+  out.map_from_pixel[5] = ref[3] * u_min + ref[4] * v_min + ref[5];
+  return out;
+}
+
 Expected<OrbitalCheckReport> CheckOrbital(featuredb::MapPackage* package, const cv::Mat& orbital,
                                           const MapGeoref& georef,
-                                          const OrbitalCheckOptions& options) {
+                                          const OrbitalCheckOptions& options,
+                                          const MapOrthophoto* ortho) {
   HELIMAP_RETURN_IF_ERROR(options.Check());
   HELIMAP_RETURN_IF_ERROR(features::CheckSupportedImage(orbital).WithContext("orbital image"));
   HELIMAP_ASSIGN_OR_RETURN(RegionPlan plan, PlanRegions(*package, options));
@@ -292,13 +373,33 @@ Expected<OrbitalCheckReport> CheckOrbital(featuredb::MapPackage* package, const 
   const cv::Matx33d g = GeorefMatrix(georef);
   const cv::Matx33d g_inv = g.inv();
 
-  // The orbital window (pixels) of cell k: its box plus the margin.
-  auto window_of = [&](int k) {
-    const int c = k % plan.cols, r = k / plan.cols;
-    const double bx0 = plan.origin_x_m + c * plan.roi_width_m - options.margin_m;
-    const double by0 = plan.origin_y_m + r * plan.roi_height_m - options.margin_m;
-    const double bx1 = bx0 + plan.roi_width_m + 2 * options.margin_m;
-    const double by1 = by0 + plan.roi_height_m + 2 * options.margin_m;
+  // The orthophoto's grid. Each view is sampled from it on a grid `supersample` times finer than
+  // the orbital one, then area-averaged to the orbital pixels (the low-pass of a sensor with
+  // larger pixels) and blurred by the orbital PSF: the same chain the orbital image went through,
+  // identical for corrected and uncorrected regions (no second resampling at the coarse grid).
+  cv::Mat view_alpha;
+  cv::Matx33d view_from_map;  // Ortho COLMAP pixel of a map point (before any correction).
+  int supersample = 1;
+  if (ortho != nullptr) {
+    if (ortho->bgr.empty() || ortho->bgr.type() != CV_8UC3 ||
+        (!ortho->alpha.empty() &&
+         (ortho->alpha.type() != CV_8U || ortho->alpha.size() != ortho->bgr.size()))) {
+      return Status::InvalidArgument("orthophoto must be 8-bit BGR with an optional 8-bit alpha");
+    }
+    MapGeoref og;
+    og.world_from_pixel = ortho->map_from_pixel;
+    const double ogsd = og.GsdM();
+    if (!(ogsd > 0)) return Status::InvalidArgument("orthophoto map_from_pixel is singular");
+    view_from_map = GeorefMatrix(og).inv();
+    view_alpha =
+        ortho->alpha.empty() ? cv::Mat(ortho->bgr.size(), CV_8U, cv::Scalar(255)) : ortho->alpha;
+    supersample = std::clamp(static_cast<int>(std::lround(gsd / ogsd)), 1, 8);
+  }
+  // Per cell: the correction applied so far (map-after from map-before), for re-making views.
+  std::vector<cv::Matx33d> cell_correction(plan.landmarks.size(), cv::Matx33d::eye());
+
+  // The orbital pixel rect of map box [x0, x1] x [y0, y1].
+  auto pixel_rect = [&](double bx0, double by0, double bx1, double by1) {
     double u0 = 1e300, v0 = 1e300, u1 = -1e300, v1 = -1e300;
     for (double x : {bx0, bx1}) {
       for (double y : {by0, by1}) {
@@ -310,28 +411,78 @@ Expected<OrbitalCheckReport> CheckOrbital(featuredb::MapPackage* package, const 
         v1 = std::max(v1, p.y);
       }
     }
-    cv::Rect w(static_cast<int>(std::floor(u0)), static_cast<int>(std::floor(v0)),
-               static_cast<int>(std::ceil(u1 - u0)), static_cast<int>(std::ceil(v1 - v0)));
-    return w & orbital_rect;
+    return cv::Rect(static_cast<int>(std::floor(u0)), static_cast<int>(std::floor(v0)),
+                    static_cast<int>(std::ceil(u1 - u0)), static_cast<int>(std::ceil(v1 - v0)));
+  };
+  auto box_of = [&](int k, double grow) {
+    const int c = k % plan.cols, r = k / plan.cols;
+    const double bx0 = plan.origin_x_m + c * plan.roi_width_m - grow;
+    const double by0 = plan.origin_y_m + r * plan.roi_height_m - grow;
+    return pixel_rect(bx0, by0, bx0 + plan.roi_width_m + 2 * grow,
+                      by0 + plan.roi_height_m + 2 * grow);
+  };
+
+  // The map's top-down view of orbital window `win` for cell k, and where it has data.
+  auto make_view = [&](int k, const cv::Rect& win, cv::Mat* coverage) {
+    if (ortho == nullptr) {
+      return RenderLandmarksTopDown(*package, plan.landmarks[k], georef, win, coverage);
+    }
+    // Fine window memory pixel -> orbital COLMAP -> map (after) -> map (before) -> ortho memory.
+    const double f = supersample;
+    const cv::Matx33d fine_to_orbital(1 / f, 0, win.x + 0.5 / f, 0, 1 / f, win.y + 0.5 / f, 0, 0,
+                                      1);
+    const cv::Matx33d to_memory(1, 0, -0.5, 0, 1, -0.5, 0, 0, 1);
+    const cv::Matx33d m =
+        to_memory * view_from_map * cell_correction[k].inv() * g * fine_to_orbital;
+    const cv::Matx23d m23(m(0, 0), m(0, 1), m(0, 2), m(1, 0), m(1, 1), m(1, 2));
+    const cv::Size fine_size(win.width * supersample, win.height * supersample);
+    cv::Mat fine, fine_alpha, view, cov;
+    cv::warpAffine(ortho->bgr, fine, cv::Mat(m23), fine_size,
+                   cv::INTER_LINEAR | cv::WARP_INVERSE_MAP, cv::BORDER_REPLICATE);
+    cv::warpAffine(view_alpha, fine_alpha, cv::Mat(m23), fine_size,
+                   cv::INTER_NEAREST | cv::WARP_INVERSE_MAP, cv::BORDER_CONSTANT, cv::Scalar(0));
+    cv::resize(fine, view, win.size(), 0, 0, cv::INTER_AREA);
+    cv::resize(fine_alpha, cov, win.size(), 0, 0, cv::INTER_AREA);
+    if (options.orbital_psf_px > 0) {
+      cv::GaussianBlur(view, view, cv::Size(0, 0), options.orbital_psf_px);
+    }
+    *coverage = cov >= 250;  // Only orbital pixels fully covered by the mosaic.
+    return view;
   };
 
   auto score_cell = [&](int k) -> Expected<Scored> {
     Scored s;
-    const cv::Rect win = window_of(k);
+    const cv::Rect win = box_of(k, options.margin_m) & orbital_rect;
     if (win.width < 16 || win.height < 16) {
       s.note = "region outside the orbital image";
       return s;
     }
     cv::Mat coverage;
-    const cv::Mat render =
-        RenderLandmarksTopDown(*package, plan.landmarks[k], georef, win, &coverage);
+    const cv::Mat view = make_view(k, win, &coverage);
+    if (ortho != nullptr) {
+      // The orthophoto reaches beyond the map's structure; keep the part near its landmarks.
+      cv::Mat near_landmarks;
+      RenderLandmarksTopDown(*package, plan.landmarks[k], georef, win, &near_landmarks);
+      const int r = std::max(1, static_cast<int>(std::lround(options.landmark_reach_m / gsd)));
+      cv::dilate(near_landmarks, near_landmarks,
+                 cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * r + 1, 2 * r + 1)));
+      coverage &= near_landmarks;
+    }
     cv::Mat mask;
     cv::erode(coverage, mask, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(7, 7)));
-    if (cv::countNonZero(mask) < 64) {
-      s.note = "landmarks cover too little of the orbital image";
+    // Only the region itself (grown by the feature margin) counts.
+    cv::Mat inside(win.size(), CV_8U, cv::Scalar(0));
+    const cv::Rect own = ((box_of(k, options.feature_margin_m) & orbital_rect) - win.tl()) &
+                         cv::Rect(0, 0, win.width, win.height);
+    inside(own).setTo(255);
+    mask &= inside;
+    const int covered = cv::countNonZero(mask);
+    if (covered < 64 || covered < options.min_coverage * own.area()) {
+      s.note = "the map covers too little of the region (" +
+               std::to_string(100 * covered / std::max(1, own.area())) + "%)";
       return s;
     }
-    HELIMAP_ASSIGN_OR_RETURN(s.map, Detect(render, mask, win.tl(), options));
+    HELIMAP_ASSIGN_OR_RETURN(s.map, Detect(view, mask, win.tl(), options));
     HELIMAP_ASSIGN_OR_RETURN(s.orbital, Detect(orbital(win), mask, win.tl(), options));
     if (static_cast<int>(s.map.points.size()) < options.min_features ||
         static_cast<int>(s.orbital.points.size()) < options.min_features) {
@@ -340,12 +491,58 @@ Expected<OrbitalCheckReport> CheckOrbital(featuredb::MapPackage* package, const 
       return s;
     }
     s.scored = true;
-    s.score = MstSimilarity(s.map.points, s.map.strength, s.orbital.points, s.orbital.strength,
-                            options.edge_tolerance_px);
+    // The strongest score_features of each set (Detect keeps them sorted by response).
+    auto head = [&](const RegionFeatures& f, std::vector<Eigen::Vector2d>* p,
+                    std::vector<double>* w) {
+      const size_t n = std::min(f.points.size(), static_cast<size_t>(options.score_features));
+      p->assign(f.points.begin(), f.points.begin() + n);
+      w->assign(f.strength.begin(), f.strength.begin() + n);
+    };
+    std::vector<Eigen::Vector2d> pm, po;
+    std::vector<double> wm, wo;
+    head(s.map, &pm, &wm);
+    head(s.orbital, &po, &wo);
+    s.score = MstSimilarity(pm, wm, po, wo, options.edge_tolerance_px);
     return s;
   };
 
-  int last_passed = -1;  // Position in plan.order.
+  // Initial alignment (map-view pixels -> orbital pixels) from descriptor matches.
+  auto initial_alignment = [&](const Scored& s, int* inliers_out) {
+    Similarity2d initial;
+    *inliers_out = 0;
+    features::MatcherOptions mo;
+    mo.algorithm = features::MatchAlgorithm::kBruteForce;
+    mo.ratio_test = true;
+    mo.ratio = 0.85;
+    auto matcher = features::Matcher::Build(s.orbital.descriptors,
+                                            s.orbital.descriptors.type() == CV_32F
+                                                ? features::DescriptorType::kFloat32
+                                                : features::DescriptorType::kUint8,
+                                            mo);
+    if (!matcher.ok()) return initial;
+    auto matches = matcher->Match(s.map.descriptors);
+    if (!matches.ok() || static_cast<int>(matches->size()) < options.min_ransac_inliers) {
+      return initial;
+    }
+    std::vector<cv::Point2f> src, dst;
+    for (const cv::DMatch& m : *matches) {
+      src.emplace_back(s.map.points[m.queryIdx].x(), s.map.points[m.queryIdx].y());
+      dst.emplace_back(s.orbital.points[m.trainIdx].x(), s.orbital.points[m.trainIdx].y());
+    }
+    cv::Mat inliers;
+    const cv::Mat a = cv::estimateAffinePartial2D(src, dst, inliers, cv::RANSAC,
+                                                  options.ransac_threshold_px, 5000, 0.999, 20);
+    if (a.empty()) return initial;
+    const int n = cv::countNonZero(inliers);
+    if (n < options.min_ransac_inliers) return initial;
+    *inliers_out = n;
+    const cv::Matx33d m3(a.at<double>(0, 0), a.at<double>(0, 1), a.at<double>(0, 2),
+                         a.at<double>(1, 0), a.at<double>(1, 1), a.at<double>(1, 2), 0, 0, 1);
+    return SimilarityFromMatrix(m3);
+  };
+
+  int last_passed = -1;  // Position in plan.order of the last region passed or refined.
+  std::optional<Similarity2d> last_refinement_px;  // The last accepted correction, orbital px.
   for (size_t pos = 0; pos < plan.order.size(); ++pos) {
     const int k = plan.order[pos];
     RegionReport rr;
@@ -376,74 +573,91 @@ Expected<OrbitalCheckReport> CheckOrbital(featuredb::MapPackage* package, const 
     rr.score_before = rr.score_after = s.score;
     rr.passed = s.score >= options.pass_threshold;
     if (!rr.passed && options.refine) {
-      // Initial alignment from descriptor matches, then robust ICP on the feature positions.
-      Similarity2d initial;
-      features::MatcherOptions mo;
-      mo.algorithm = features::MatchAlgorithm::kBruteForce;
-      mo.ratio_test = true;
-      mo.ratio = 0.85;
-      auto matcher = features::Matcher::Build(s.orbital.descriptors,
-                                              s.orbital.descriptors.type() == CV_32F
-                                                  ? features::DescriptorType::kFloat32
-                                                  : features::DescriptorType::kUint8,
-                                              mo);
-      if (matcher.ok()) {
-        auto matches = matcher->Match(s.map.descriptors);
-        if (matches.ok() && static_cast<int>(matches->size()) >= options.min_ransac_inliers) {
-          std::vector<cv::Point2f> src, dst;
-          for (const cv::DMatch& m : *matches) {
-            src.emplace_back(s.map.points[m.queryIdx].x(), s.map.points[m.queryIdx].y());
-            dst.emplace_back(s.orbital.points[m.trainIdx].x(), s.orbital.points[m.trainIdx].y());
-          }
-          cv::Mat inliers;
-          const cv::Mat a = cv::estimateAffinePartial2D(src, dst, inliers, cv::RANSAC,
-                                                        options.ransac_threshold_px, 5000, 0.999);
-          if (!a.empty() && cv::countNonZero(inliers) >= options.min_ransac_inliers) {
-            cv::Matx33d m3(a.at<double>(0, 0), a.at<double>(0, 1), a.at<double>(0, 2),
-                           a.at<double>(1, 0), a.at<double>(1, 1), a.at<double>(1, 2), 0, 0, 1);
-            initial = SimilarityFromMatrix(m3);
-          }
-        }
+      // ICP starts from the descriptor alignment, and from the last accepted correction (drift
+      // persists along a segment: a region with too few distinctive features for RANSAC often
+      // shares its predecessor's error); without either, from the identity. The candidate
+      // whose correction raises the score most is kept; none that does not raise it.
+      std::vector<Similarity2d> starts;
+      const Similarity2d ransac = initial_alignment(s, &rr.ransac_inliers);
+      if (rr.ransac_inliers > 0) starts.push_back(ransac);
+      if (last_refinement_px) starts.push_back(*last_refinement_px);
+      if (starts.empty()) starts.push_back(Similarity2d());
+      std::vector<int> imgs, lms, cells;
+      for (size_t p = static_cast<size_t>(last_passed + 1); p <= pos; ++p) {
+        const int kk = plan.order[p];
+        cells.push_back(kk);
+        imgs.insert(imgs.end(), plan.images[kk].begin(), plan.images[kk].end());
+        lms.insert(lms.end(), plan.landmarks[kk].begin(), plan.landmarks[kk].end());
       }
-      auto icp = RobustIcp2d(s.map.points, s.orbital.points, initial, options.icp);
-      if (!icp.ok()) {
-        rr.note = "ICP failed: " + icp.status().message();
-      } else {
+      double z_ref = 0.0;
+      for (int i : plan.landmarks[k]) z_ref += package->landmarks[i].position[2];
+      z_ref /= plan.landmarks[k].size();
+      // Only positions and poses change; keep those to undo a correction that does not help.
+      std::vector<std::array<double, 3>> saved_positions;
+      std::vector<featuredb::MapImage> saved_images;
+      for (int i : lms) saved_positions.push_back(package->landmarks[i].position);
+      for (int i : imgs) saved_images.push_back(package->images[i]);
+      const std::vector<cv::Matx33d> saved_corrections = cell_correction;
+      auto undo = [&]() {
+        for (size_t i = 0; i < lms.size(); ++i) {
+          package->landmarks[lms[i]].position = saved_positions[i];
+        }
+        for (size_t i = 0; i < imgs.size(); ++i) package->images[imgs[i]] = saved_images[i];
+        cell_correction = saved_corrections;
+      };
+      auto apply = [&](const cv::Matx33d& c_map) {
+        ApplyCorrection(SimilarityFromMatrix(c_map), z_ref, imgs, lms, package);
+        for (int kk : cells) cell_correction[kk] = c_map * cell_correction[kk];
+      };
+      const Eigen::Vector2d centre(0.5 * (rr.box_m[0] + rr.box_m[2]),
+                                   0.5 * (rr.box_m[1] + rr.box_m[3]));
+      double best_score = s.score;
+      std::optional<Similarity2d> best_px;
+      std::string why = "refinement rejected: score did not improve";
+      for (const Similarity2d& start : starts) {
+        auto icp = RobustIcp2d(s.map.points, s.orbital.points, start, options.icp);
+        if (!icp.ok()) {
+          why = "ICP failed: " + icp.status().message();
+          continue;
+        }
         // Pixel-space correction to the map frame: C_map = G * T_px * G^-1.
         const cv::Matx33d c_map = g * MatrixFromSimilarity(icp->transform) * g_inv;
         const Similarity2d corr = SimilarityFromMatrix(c_map);
-        const Eigen::Vector2d centre(0.5 * (rr.box_m[0] + rr.box_m[2]),
-                                     0.5 * (rr.box_m[1] + rr.box_m[3]));
         if ((corr.Apply(centre) - centre).norm() > options.max_correction_m ||
             std::abs(std::log(corr.scale)) > 0.2) {
-          rr.note = "refinement rejected: implausible correction";
-        } else {
-          std::vector<int> imgs, lms;
-          for (size_t p = static_cast<size_t>(last_passed + 1); p <= pos; ++p) {
-            const int kk = plan.order[p];
-            imgs.insert(imgs.end(), plan.images[kk].begin(), plan.images[kk].end());
-            lms.insert(lms.end(), plan.landmarks[kk].begin(), plan.landmarks[kk].end());
-            ++rr.regions_corrected;
-          }
-          double z_ref = 0.0;
-          for (int i : plan.landmarks[k]) z_ref += package->landmarks[i].position[2];
-          z_ref /= plan.landmarks[k].size();
-          ApplyCorrection(corr, z_ref, imgs, lms, package);
-          rr.refined = true;
-          rr.correction = corr;
-          ++report.num_refined;
-          HELIMAP_ASSIGN_OR_RETURN(Scored again, score_cell(k));
-          rr.score_after = again.scored ? again.score : 0.0;
-          rr.passed = again.scored && again.score >= options.pass_threshold;
-          HLOG(DEBUG) << "region " << pos << ": ICP " << icp->iterations << " iterations, rms "
-                      << icp->rms << " px, " << icp->pairs_used << " pairs, gsd " << gsd;
+          why = "refinement rejected: implausible correction";
+          continue;
+        }
+        apply(c_map);
+        HELIMAP_ASSIGN_OR_RETURN(Scored again, score_cell(k));
+        undo();
+        HLOG(DEBUG) << "region " << pos << ": " << rr.ransac_inliers << " RANSAC inliers, ICP "
+                    << icp->iterations << " iterations, rms " << icp->rms << " px, "
+                    << icp->pairs_used << " pairs, gsd " << gsd << ", score " << s.score << " -> "
+                    << (again.scored ? again.score : -1.0);
+        if (again.scored && again.score > best_score) {
+          best_score = again.score;
+          best_px = icp->transform;
         }
       }
+      if (!best_px) {
+        rr.note = why;
+      } else {
+        const cv::Matx33d c_map = g * MatrixFromSimilarity(*best_px) * g_inv;
+        apply(c_map);
+        last_refinement_px = *best_px;
+        rr.refined = true;
+        rr.correction = SimilarityFromMatrix(c_map);
+        rr.regions_corrected = static_cast<int>(cells.size());
+        ++report.num_refined;
+        rr.score_after = best_score;
+        rr.passed = best_score >= options.pass_threshold;
+      }
     }
-    if (rr.passed) {
-      ++report.num_passed;
-      last_passed = static_cast<int>(pos);
-    }
+    if (rr.passed) ++report.num_passed;
+    // The next correction reaches back to the last region that passed or was refined (the
+    // paper's "since the last executed orbital refinement"), never re-correcting a region.
+    if (rr.passed || rr.refined) last_passed = static_cast<int>(pos);
     report.regions.push_back(rr);
   }
   return report;

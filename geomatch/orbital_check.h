@@ -5,16 +5,25 @@
 //      (capture time of the images whose centres fall inside). Each landmark and each image
 //      belongs to the region holding it (position / camera centre at the start of the check).
 //   2. For a region, salient features (SIFT as in the paper, or SURF) are detected on the orbital
-//      image and on a top-down reprojection of the region's landmarks, rendered with their
-//      colours on the orbital image's own pixel grid (same scale). Only features where the render
-//      has data (its coverage, eroded by a few pixels) take part.
-//   3. The denser set is thinned to the other's count, both minimum spanning trees are built and
-//      scored by the fraction of shared edges (graph_match.h); positions are orbital pixels.
+//      image and on a top-down view of the map resampled onto the orbital image's own pixel grid
+//      (same scale). The top-down view is the map's orthophoto when one is given (the tiler's
+//      orthomosaic or the per-tile ortho patches of a tiled package): it is area-averaged to the
+//      orbital GSD and blurred by the orbital PSF before resampling, so that both images carry
+//      the same band of spatial frequencies. Without an orthophoto, the region's landmarks are
+//      rendered with their colours (sparse; far less repeatable). Only features inside the
+//      region (grown by feature_margin_m) where the view has data, near the region's landmarks
+//      (landmark_reach_m), take part; a region covered less than min_coverage is not scored.
+//   3. The strongest max_features of each set are kept, the denser set is thinned to the other's
+//      count, both minimum spanning trees are built and scored by the fraction of shared edges
+//      (graph_match.h) under the map's current alignment; positions are orbital pixels and the
+//      tolerance is edge_tolerance_px orbital pixels (i.e. tied to the orbital GSD).
 //   4. Below the threshold, the region is refined: an initial similarity from descriptor matches
-//      (RANSAC, cv::estimateAffinePartial2D), then robust ICP (icp2d.h) of render features onto
-//      orbital features; the correction (a 2-D similarity in the map frame, heights scaled about
-//      the region's mean height) is applied to the poses and landmarks of every region since the
-//      last region that passed, the region is re-rendered and scored again.
+//      (ratio test, RANSAC similarity, cv::estimateAffinePartial2D), then robust ICP (icp2d.h)
+//      of map-view feature positions onto orbital feature positions; the correction (a 2-D
+//      similarity in the map frame, heights scaled about the region's mean height) is applied to
+//      the poses and landmarks of every region since the last region that passed, the region's
+//      view is re-made (the orthophoto warped by the correction) and scored again. A refinement
+//      that does not raise the score is undone and reported.
 // Frames: the map frame is taken to be the orbital image's world frame (x east, y north; a map
 // built with geo-registration, or the simulator's world). The orbital image's geo-reference is
 // its world_from_pixel affine (georef.h).
@@ -40,12 +49,19 @@ struct OrbitalCheckOptions {
   double hessian_threshold = 400.0;  // SURF threshold when detector == kSurf; >= 0.
   int max_features = 400;            // Strongest features per image and region; >= 8.
   double edge_tolerance_px = 2.0;    // End-point tolerance of a shared edge, orbital pixels; > 0.
-  double pass_threshold = 0.5;       // Shared-edge fraction at or above which a region passes.
+  // Shared-edge fraction at or above which a region passes. Measured on simulated maps: aligned
+  // regions 0.25-0.5, regions off by 1 m 0.0-0.07 (docs/geomatch.md).
+  double pass_threshold = 0.2;
   int min_features = 8;              // Fewer features (either set) leave a region unscored; >= 3.
   int min_landmarks = 50;            // Regions with fewer landmarks are skipped; >= 1.
   double margin_m = 1.5;             // Render / orbital window beyond the region, metres; >= 0.
+  double feature_margin_m = 0.3;     // Features count up to this far outside the region, m; >= 0.
+  double orbital_psf_px = 0.6;       // Gaussian PSF applied to the orthophoto view, orbital px.
+  int score_features = 100;          // Strongest features per set entering the MST score; >= 3.
+  double landmark_reach_m = 0.5;     // With an orthophoto: view used this near landmarks, m; > 0.
+  double min_coverage = 0.4;         // Share of the region the view must cover to be scored.
   bool refine = true;                // Refine failing regions (false: score only).
-  double ransac_threshold_px = 2.0;  // Initial-alignment RANSAC threshold, orbital pixels; > 0.
+  double ransac_threshold_px = 3.0;  // Initial-alignment RANSAC threshold, orbital pixels; > 0.
   int min_ransac_inliers = 6;        // Fewer: start ICP from the identity; >= 3.
   IcpOptions icp = DefaultIcp();     // Robust ICP, in orbital pixels.
   // Reject a refinement whose translation exceeds this, metres (a wrong association); > 0.
@@ -71,6 +87,7 @@ struct RegionReport {
   int num_images = 0;
   int orbital_features = 0;   // Features of the orbital crop inside the coverage.
   int map_features = 0;       // Features of the top-down render inside the coverage.
+  int ransac_inliers = 0;     // Descriptor matches consistent with the initial alignment.
   bool scored = false;        // False when skipped (too few landmarks or features).
   double score_before = 0.0;  // Shared-edge fraction before refinement.
   double score_after = 0.0;   // After refinement (== score_before when not refined).
@@ -87,13 +104,31 @@ struct OrbitalCheckReport {
   int num_scored = 0, num_passed = 0, num_refined = 0;
 };
 
+// A north-up orthophoto of the map (the tiler's orthomosaic or the mosaic of a tiled package's
+// ortho patches), in the map frame of the package it belongs to.
+struct MapOrthophoto {
+  cv::Mat bgr;    // CV_8UC3 (OpenCV channel order).
+  cv::Mat alpha;  // CV_8U, 0 where no image covered the pixel; empty = all covered.
+  // x_map = a*u + b*v + c, y_map = d*u + e*v + f for COLMAP pixel (u, v) of `bgr`.
+  std::array<double, 6> map_from_pixel = {1, 0, 0, 0, 1, 0};
+};
+
+// Mosaics the ortho patches stored in the tiles of `package` (tiler AttachOrthoPatches: crops of
+// one mosaic on one grid) into one orthophoto. NotFound when no tile has a patch;
+// InvalidArgument naming the tile for a patch that does not decode or is not on the grid of
+// the first patch.
+Expected<MapOrthophoto> OrthophotoFromTilePatches(const featuredb::MapPackage& package);
+
 // Runs the check on `package` and applies the corrections to it in place (poses and landmark
-// positions; nothing else changes). `orbital` is 8/16-bit grey or BGR; `georef` its
-// world_from_pixel. InvalidArgument for bad options or images; FailedPrecondition for a package
-// without landmarks or not overlapping the orbital image.
+// positions; nothing else changes, in particular ortho patches are left as they are).
+// `orbital` is 8/16-bit grey or BGR; `georef` its world_from_pixel. `ortho` (may be null) is
+// the map's top-down view in the package's map frame as given (before any correction); without
+// it, landmarks are rendered. InvalidArgument for bad options or images; FailedPrecondition for a
+// package without landmarks or not overlapping the orbital image.
 Expected<OrbitalCheckReport> CheckOrbital(featuredb::MapPackage* package, const cv::Mat& orbital,
                                           const MapGeoref& georef,
-                                          const OrbitalCheckOptions& options);
+                                          const OrbitalCheckOptions& options,
+                                          const MapOrthophoto* ortho = nullptr);
 
 // The region grid and ownership used by CheckOrbital(), exposed so that tests can inject drift
 // into exactly one region.

@@ -8,3 +8,11 @@ if(TARGET helimap_sim)
   helimap_add_test(geomatch sim_flight SRCS sim_flight_test.cc DEPS helimap_tracking helimap_sim
                    TIMEOUT 300)
 endif()
+if(TARGET helimap_sim AND TARGET helimap_orbital_check)
+  helimap_add_test(geomatch orbital_e2e SRCS orbital_e2e_test.cc
+                   DEPS helimap_orbital_check helimap_sim TIMEOUT 300)
+endif()
+if(TARGET helimap_sim)
+  helimap_add_test(geomatch track_video SRCS track_video_test.cc DEPS helimap_tracking helimap_sim
+                   TIMEOUT 300)
+endif()

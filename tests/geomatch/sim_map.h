@@ -1,12 +1,15 @@
 // A simulated map package for the orbital-check tests: landmarks on a regular grid over the
 // survey area of a simulated scene, at the true terrain height, coloured by a true orthophoto
-// under the flight's sun; the survey stills as images; and the scene's orbital image.
+// under the flight's sun; the survey stills as images; the map's orthophoto (the truth
+// orthophoto under the flight's sun, standing in for the tiler's orthomosaic); and the scene's
+// orbital image (under the orbital sun). InjectSegmentDrift() drifts a segment of the map.
 #pragma once
 
 #include <cmath>
 #include <opencv2/imgproc.hpp>
 
 #include "featuredb/map_data.h"
+#include "geomatch/orbital_check.h"
 #include "tests/geomatch/sim_flight.h"
 
 namespace helimap::geomatch::testing {
@@ -14,6 +17,7 @@ namespace helimap::geomatch::testing {
 struct SimMap {
   SimFlight flight;               // Scene and orbital image (no video frames).
   featuredb::MapPackage package;  // Undrifted map (map frame = world frame).
+  MapOrthophoto ortho;            // The map's orthophoto, whole terrain, flight sun.
 };
 
 inline Expected<SimMap> MakeSimMap(uint64_t seed, double orbital_gsd_m, double spacing_m, double x0,
@@ -27,11 +31,13 @@ inline Expected<SimMap> MakeSimMap(uint64_t seed, double orbital_gsd_m, double s
   const sim::Terrain& terrain = *m.flight.scene.terrain;
   const sim::SceneOptions& so = m.flight.scene.options;
   const double gsd = 0.01;
-  const int cols = static_cast<int>(std::lround((x1 - x0) / gsd));
-  const int rows = static_cast<int>(std::lround((y1 - y0) / gsd));
+  const int cols = static_cast<int>(std::lround(terrain.width_m() / gsd));
+  const int rows = static_cast<int>(std::lround(terrain.height_m() / gsd));
   sim::RenderOptions ro = so.render;
-  const cv::Mat ortho =
-      sim::RenderOrthophoto(terrain, *m.flight.scene.aerial_shadow, x0, y1, gsd, cols, rows, ro, 5);
+  const cv::Mat ortho = sim::RenderOrthophoto(terrain, *m.flight.scene.aerial_shadow, 0.0,
+                                              terrain.height_m(), gsd, cols, rows, ro, 5);
+  m.ortho.bgr = ortho;
+  m.ortho.map_from_pixel = {gsd, 0, 0, 0, -gsd, terrain.height_m()};
   featuredb::MapPackage& p = m.package;
   p.feature_config.extractor = "SURF";
   p.feature_config.descriptor_type = featuredb::DescriptorType::kFloat32;
@@ -68,8 +74,8 @@ inline Expected<SimMap> MakeSimMap(uint64_t seed, double orbital_gsd_m, double s
       featuredb::Landmark l;
       l.landmark_id = lid++;
       l.position = {x, y, terrain.HeightAt(x, y)};
-      const int c = std::clamp(static_cast<int>((x - x0) / gsd), 0, cols - 1);
-      const int r = std::clamp(static_cast<int>((y1 - y) / gsd), 0, rows - 1);
+      const int c = std::clamp(static_cast<int>(x / gsd), 0, cols - 1);
+      const int r = std::clamp(static_cast<int>((terrain.height_m() - y) / gsd), 0, rows - 1);
       const cv::Vec3b bgr = ortho.at<cv::Vec3b>(r, c);
       l.color = {bgr[2], bgr[1], bgr[0]};
       l.descriptor.assign(16, 0);
@@ -78,6 +84,67 @@ inline Expected<SimMap> MakeSimMap(uint64_t seed, double orbital_gsd_m, double s
   }
   featuredb::MakeSingleTile(&p);
   return m;
+}
+
+// A drift of the map segment north of y_split_m: the similarity `drift` (map-after from truth)
+// applied to the landmarks and images (camera centres) there, as accumulated odometry drift
+// would leave it.
+struct SegmentDrift {
+  double y_split_m = 0.0;
+  Similarity2d drift;
+};
+
+// The drift of `rot_deg` degrees and scale `scale` about the point (x_pivot_m, y_split_m),
+// followed by the shift (dx_m, dy_m).
+inline SegmentDrift MakeSegmentDrift(double x_pivot_m, double y_split_m, double rot_deg,
+                                     double scale, double dx_m, double dy_m) {
+  SegmentDrift s;
+  s.y_split_m = y_split_m;
+  s.drift.scale = scale;
+  s.drift.angle_rad = rot_deg * M_PI / 180.0;
+  const Eigen::Vector2d pivot(x_pivot_m, y_split_m);
+  s.drift.t = pivot - scale * (s.drift.Rotation() * pivot) + Eigen::Vector2d(dx_m, dy_m);
+  return s;
+}
+
+// Drifts `m` in place: package landmarks and images of the segment, and the orthophoto (pixels
+// north of the split show the truth at drift^-1 of their position, as a mosaic of the drifted
+// images would). Returns the indices of the drifted landmarks.
+inline std::vector<int> InjectSegmentDrift(const SegmentDrift& s, SimMap* m) {
+  featuredb::MapPackage& p = m->package;
+  std::vector<int> lms, imgs;
+  for (size_t i = 0; i < p.landmarks.size(); ++i) {
+    if (p.landmarks[i].position[1] >= s.y_split_m) lms.push_back(static_cast<int>(i));
+  }
+  for (size_t i = 0; i < p.images.size(); ++i) {
+    const featuredb::MapImage& im = p.images[i];
+    const Eigen::Quaterniond q(im.cam_from_map_q[0], im.cam_from_map_q[1], im.cam_from_map_q[2],
+                               im.cam_from_map_q[3]);
+    const Eigen::Vector3d c =
+        -(q.conjugate() *
+          Eigen::Vector3d(im.cam_from_map_t[0], im.cam_from_map_t[1], im.cam_from_map_t[2]));
+    if (c.y() >= s.y_split_m) imgs.push_back(static_cast<int>(i));
+  }
+  ApplyCorrection(s.drift, 0.0, imgs, lms, &p);
+  const cv::Mat& src = m->ortho.bgr;
+  const auto& a = m->ortho.map_from_pixel;  // North-up: x = a0 u + a2, y = a4 v + a5.
+  const Similarity2d inv = s.drift.Inverse();
+  cv::Mat map_x(src.size(), CV_32F), map_y(src.size(), CV_32F);
+  for (int r = 0; r < src.rows; ++r) {
+    for (int c = 0; c < src.cols; ++c) {
+      const Eigen::Vector2d x(a[0] * (c + 0.5) + a[2], a[4] * (r + 0.5) + a[5]);
+      const Eigen::Vector2d from = x.y() >= s.y_split_m ? inv.Apply(x) : x;
+      map_x.at<float>(r, c) = static_cast<float>((from.x() - a[2]) / a[0] - 0.5);
+      map_y.at<float>(r, c) = static_cast<float>((from.y() - a[5]) / a[4] - 0.5);
+    }
+  }
+  cv::Mat drifted, alpha;
+  cv::remap(src, drifted, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar::all(0));
+  const cv::Mat ones(src.size(), CV_8U, cv::Scalar(255));
+  cv::remap(ones, alpha, map_x, map_y, cv::INTER_NEAREST, cv::BORDER_CONSTANT, cv::Scalar(0));
+  m->ortho.bgr = drifted;
+  m->ortho.alpha = alpha;
+  return lms;
 }
 
 }  // namespace helimap::geomatch::testing
