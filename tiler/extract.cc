@@ -14,6 +14,7 @@
 
 #include "base/file_util.h"
 #include "tiler/elevation.h"
+#include "tiler/tiler.h"
 
 namespace helimap::tiler {
 
@@ -272,6 +273,17 @@ Expected<MapPackage> ExtractTiles(const MapPackage& package,
     for (uint32_t& i : tile.landmark_indices) i = landmark_remap.at(i);
     region.Extend(TileBounds(package.tile_grid, tile.col, tile.row).Expanded(overlap));
     out.tiles.push_back(std::move(tile));
+  }
+  // A shared codebook travels in the extract's first tile of each encoding.
+  for (featuredb::Tile& tile : out.tiles) {
+    if (CodebookTile(out, tile) != nullptr) continue;
+    const featuredb::Tile* source = CodebookTile(package, tile);
+    if (source == nullptr) {
+      return Status::Corruption("extract: tile (" + std::to_string(tile.col) + ", " +
+                                std::to_string(tile.row) + ") has encoding '" +
+                                tile.descriptor_encoding + "' but the package has no codebook");
+    }
+    tile.codebook = source->codebook;
   }
   if (package.elevation) out.elevation = CropElevation(*package.elevation, region);
   return out;

@@ -48,6 +48,17 @@ Status TilerOptions::Check() const {
   return Status::Ok();
 }
 
+const Tile* CodebookTile(const MapPackage& package, const Tile& tile) {
+  if (!tile.codebook.empty() || tile.descriptor_encoding.empty() ||
+      tile.descriptor_encoding == "raw") {
+    return &tile;
+  }
+  for (const Tile& t : package.tiles) {
+    if (t.descriptor_encoding == tile.descriptor_encoding && !t.codebook.empty()) return &t;
+  }
+  return nullptr;
+}
+
 const Tile* FindTile(const MapPackage& package, const TileCoord& coord) {
   for (const Tile& t : package.tiles) {
     if (t.col == coord.first && t.row == coord.second) return &t;
@@ -319,6 +330,12 @@ Expected<MapPackage> BuildTiledPackage(const MapPackage& input, const TilerOptio
     p.tiles.push_back(std::move(tile));
     progress.Increment();
   }
+  if (options.shared_codebook) {
+    for (size_t t = 1; t < p.tiles.size(); ++t) {
+      summary.codebook_bytes -= p.tiles[t].codebook.size();
+      p.tiles[t].codebook.clear();
+    }
+  }
   summary.tiles = p.tiles.size();
   summary.encoding = codec.encoding();
 
@@ -329,6 +346,7 @@ Expected<MapPackage> BuildTiledPackage(const MapPackage& input, const TilerOptio
 
   SetExtra(&p, "tiler.overlap_m", Num(options.overlap_m));
   SetExtra(&p, "tiler.encoding", codec.encoding());
+  SetExtra(&p, "tiler.codebook", options.shared_codebook ? "shared" : "per_tile");
   SetExtra(&p, "tiler.min_track_length", std::to_string(options.summarize.min_track_length));
   SetExtra(&p, "tiler.max_landmarks_per_tile",
            std::to_string(options.summarize.max_landmarks_per_tile));

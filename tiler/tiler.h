@@ -18,7 +18,10 @@
 // the encoded descriptor of landmark Tile::landmark_indices[i]; Tile::index_kind is a
 // features::MatchAlgorithmName() and Tile::index_blob a features::Matcher::SerializeIndex() blob
 // over exactly those rows (CV_32F rows for float encodings, CV_8U for u8 and binary ones). The
-// metadata entries "tiler.overlap_m" and "tiler.encoding" record the overlap and encoding.
+// metadata entries "tiler.overlap_m" and "tiler.encoding" record the overlap and encoding, and
+// "tiler.codebook" is "per_tile" or "shared" (TilerOptions::shared_codebook). PQ tiles
+// ("pq<M>", "pca<D>_pq<M>") have index_kind "pq_adc" and no index blob: their codes are searched by
+// features::PqSearcher.
 #pragma once
 
 #include <cstdint>
@@ -59,7 +62,12 @@ struct TilerOptions {
   double overlap_m = 2.0;       // Margin around each tile's core whose landmarks it also holds, m.
   SummarizeOptions summarize;   // Track filter, medoids, cap per tile.
   CodecOptions codec;           // Search-descriptor compression (default raw).
-  bool build_index = true;      // Serialize a prebuilt nearest-neighbour index into each tile.
+  // Store the codebook (one codec is trained for the whole package) in the first tile only; the
+  // other tiles of the same encoding carry an empty codebook and use that one (CodebookTile()).
+  // Saves (tiles - 1) x codebook bytes, e.g. 41 KB per tile for pca32_pq16, at the price of tiles
+  // that are not self-contained (extracts copy the codebook into their first tile).
+  bool shared_codebook = false;
+  bool build_index = true;         // Serialize a prebuilt nearest-neighbour index into each tile.
   features::MatcherOptions index;  // Index structure and build parameters (search fields unused).
   KeypointPolicy keypoints = KeypointPolicy::kLandmarks;  // Image keypoints kept.
   bool build_elevation = true;                            // Store a DEM built from the landmarks.
@@ -89,6 +97,12 @@ struct TilerSummary {
 Expected<featuredb::MapPackage> BuildTiledPackage(const featuredb::MapPackage& input,
                                                   const TilerOptions& options,
                                                   TilerSummary* summary = nullptr);
+
+// The tile whose codebook `tile` uses: `tile` itself when its codebook is non-empty or its
+// encoding needs none ("raw"/empty), else the first tile of `package` with the same encoding and a
+// codebook (shared_codebook); nullptr when there is none (a damaged package).
+const featuredb::Tile* CodebookTile(const featuredb::MapPackage& package,
+                                    const featuredb::Tile& tile);
 
 // The tile of `package` at (col, row), or nullptr when the package has no such tile.
 const featuredb::Tile* FindTile(const featuredb::MapPackage& package, const TileCoord& coord);

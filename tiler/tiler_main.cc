@@ -1,6 +1,7 @@
 // `tiler`: CGM package -> tiled package, orthomosaic products and mission extracts.
 //
 //   tiler build PKG --out TILED.hmap [--tile-size 10] [--overlap 2] [--compress pca32-u8]
+//               [--shared-codebook]
 //               [--images DIR] [--ortho DIR] ...
 //   tiler extract TILED.hmap (--bbox x0,y0,x1,y1 | --corridor PATH.geojson [--buffer 10])
 //               --out SMALL.hmap
@@ -50,6 +51,8 @@ int Build(int argc, const char* const* argv) {
   args.AddOption("distinctiveness", "weight of distinctiveness vs observations in the cap, [0,1]",
                  "0.5");
   args.AddFlag("no-medoid", "keep the stored landmark descriptors instead of track medoids");
+  args.AddFlag("shared-codebook",
+               "store the descriptor codebook in the first tile only (others use it)");
   args.AddOption(
       "compress",
       "none | u8 | pca<D> | pca<D>-u8 | pq<M> | pca<D>-pq<M> (e.g. pca32-u8, pca32-pq16)", "none");
@@ -92,6 +95,7 @@ int Build(int argc, const char* const* argv) {
   o.summarize.max_landmarks_per_tile = static_cast<int>(*cap);
   o.summarize.distinctiveness_weight = *distinct;
   o.summarize.medoid_descriptor = !args.Flag("no-medoid");
+  o.shared_codebook = args.Flag("shared-codebook");
   auto codec = ParseCompression(args.Get("compress"));
   if (!codec.ok()) return ExitWithError(kProgram, codec.status());
   o.codec = *codec;

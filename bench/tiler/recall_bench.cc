@@ -120,10 +120,12 @@ Expected<std::vector<TileSearcher>> PrepareTiles(const featuredb::MapPackage& p,
     TileSearcher ts;
     ts.landmark_indices = tile.landmark_indices;
     for (uint32_t i : tile.landmark_indices) ts.landmark_ids.push_back(p.landmarks[i].landmark_id);
+    const featuredb::Tile* book = tiler::CodebookTile(p, tile);
+    if (book == nullptr) return Status::Corruption("tile without a codebook");
     HELIMAP_ASSIGN_OR_RETURN(
         features::DescriptorCodec codec,
-        features::DescriptorCodec::Load(tile.descriptor_encoding, tile.codebook.data(),
-                                        tile.codebook.size()));
+        features::DescriptorCodec::Load(tile.descriptor_encoding, book->codebook.data(),
+                                        book->codebook.size()));
     if (codec.product_quantized()) {
       features::PqSearchOptions po;
       po.ratio_test_correction = ratio_correction;
@@ -391,18 +393,30 @@ int main(int argc, char** argv) {
     int trees;              // kd-trees of the tile index; 0 for PQ (ADC, no index).
     bool ratio_correction;  // PQ: distortion-corrected ratio test (features/pq_search.h).
     double tile_m;          // Tile size, m.
+    bool shared = false;    // One codebook for all tiles.
   };
   const Setting settings[] = {
-      {"none", KP::kLandmarks, 4, kCorr, 10},        {"u8", KP::kLandmarks, 4, kCorr, 10},
-      {"pca32", KP::kLandmarks, 4, kCorr, 10},       {"pca32-u8", KP::kLandmarks, 4, kCorr, 10},
-      {"pca24-u8", KP::kLandmarks, 1, kCorr, 10},    {"pca16-u8", KP::kLandmarks, 1, kCorr, 10},
-      {"pq32", KP::kLandmarks, 0, kCorr, 10},        {"pq32", KP::kLandmarks, 0, kPlain, 10},
-      {"pq16", KP::kLandmarks, 0, kCorr, 10},        {"pq16", KP::kLandmarks, 0, kPlain, 10},
-      {"pca32-pq32", KP::kLandmarks, 0, kCorr, 10},  {"pca32-pq16", KP::kLandmarks, 0, kCorr, 10},
-      {"pca32-pq16", KP::kLandmarks, 0, kPlain, 10}, {"pca24-pq12", KP::kLandmarks, 0, kCorr, 10},
-      {"pca32-pq8", KP::kLandmarks, 0, kCorr, 10},   {"pca32-pq8", KP::kLandmarks, 0, kPlain, 10},
-      {"pca16-pq8", KP::kLandmarks, 0, kCorr, 10},   {"pca32-pq16", KP::kNone, 0, kCorr, 10},
+      {"none", KP::kLandmarks, 4, kCorr, 10},
+      {"u8", KP::kLandmarks, 4, kCorr, 10},
+      {"pca32", KP::kLandmarks, 4, kCorr, 10},
+      {"pca32-u8", KP::kLandmarks, 4, kCorr, 10},
+      {"pca24-u8", KP::kLandmarks, 1, kCorr, 10},
+      {"pca16-u8", KP::kLandmarks, 1, kCorr, 10},
+      {"pq32", KP::kLandmarks, 0, kCorr, 10},
+      {"pq32", KP::kLandmarks, 0, kPlain, 10},
+      {"pq16", KP::kLandmarks, 0, kCorr, 10},
+      {"pq16", KP::kLandmarks, 0, kPlain, 10},
+      {"pca32-pq32", KP::kLandmarks, 0, kCorr, 10},
+      {"pca32-pq16", KP::kLandmarks, 0, kCorr, 10},
+      {"pca32-pq16", KP::kLandmarks, 0, kPlain, 10},
+      {"pca24-pq12", KP::kLandmarks, 0, kCorr, 10},
+      {"pca32-pq8", KP::kLandmarks, 0, kCorr, 10},
+      {"pca32-pq8", KP::kLandmarks, 0, kPlain, 10},
+      {"pca16-pq8", KP::kLandmarks, 0, kCorr, 10},
+      {"pca32-pq16", KP::kNone, 0, kCorr, 10},
       {"pca32-pq16", KP::kLandmarks, 0, kCorr, 4},
+      {"pca32-pq16", KP::kLandmarks, 0, kCorr, 4, true},
+      {"pca32-pq16", KP::kNone, 0, kCorr, 4, true},
   };
   constexpr double kCorrectPx = 8.0;  // Reprojection error of a correct match, rover pixels.
   std::vector<std::vector<std::vector<Candidate>>> reference;
@@ -415,6 +429,7 @@ int main(int argc, char** argv) {
     o.keypoints = s.keypoints;
     if (s.trees > 0) o.index.num_trees = s.trees;
     o.tile_size_x_m = o.tile_size_y_m = s.tile_m;
+    o.shared_codebook = s.shared;
     tiler::TilerSummary sum;
     auto tiled = tiler::BuildTiledPackage(*input, o, &sum);
     if (!tiled.ok()) return ExitWithError("tiler_recall_bench", tiled.status());
@@ -481,7 +496,8 @@ int main(int argc, char** argv) {
         (s.trees > 0 ? ", " + std::to_string(s.trees) + " tree"
                      : (s.ratio_correction ? ", adc" : ", adc, plain ratio")) +
         (s.keypoints == KP::kNone ? ", no kpts" : "") +
-        (s.tile_m != 10 ? ", " + std::to_string(static_cast<int>(s.tile_m)) + " m tiles" : "");
+        (s.tile_m != 10 ? ", " + std::to_string(static_cast<int>(s.tile_m)) + " m tiles" : "") +
+        (s.shared ? ", shared cb" : "");
     char loc_text[32];
     std::snprintf(loc_text, sizeof(loc_text), "%d/%zu", localized, queries.size());
     std::printf("%-30s %6zu %9.0f %9.1f %9.1f %10.0f %9.0f %7.3f %7.3f %6zu %7.3f %7.3f %6s\n",

@@ -6,11 +6,13 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <optional>
 #include <unordered_map>
 
 #include "base/logging.h"
 #include "featuredb/package_writer.h"
 #include "features/matcher.h"
+#include "features/pq_search.h"
 #include "tests/tiler/synthetic_map.h"
 #include "tiler/tiler.h"
 
@@ -27,13 +29,26 @@ double Recall(const featuredb::MapPackage& p, const featuredb::MapPackage& sourc
   size_t hits = 0, total = 0;
   for (const auto& tile : p.tiles) {
     auto train = TileSearchMatrix(p.feature_config, tile);
-    auto codec =
-        DescriptorCodec::Load(tile.descriptor_encoding, tile.codebook.data(), tile.codebook.size());
-    features::MatcherOptions mo;
-    mo.checks = 128;
-    auto m = features::Matcher::Load(
-        tile.index_blob, *train, TileSearchType(p.feature_config, tile.descriptor_encoding), mo);
-    if (!train.ok() || !codec.ok() || !m.ok()) return -1;
+    const featuredb::Tile* book = CodebookTile(p, tile);
+    if (book == nullptr) return -1;
+    auto codec = DescriptorCodec::Load(tile.descriptor_encoding, book->codebook.data(),
+                                       book->codebook.size());
+    if (!train.ok() || !codec.ok()) return -1;
+    std::optional<features::PqSearcher> pq;
+    std::optional<features::Matcher> m;
+    if (codec->product_quantized()) {
+      auto s = features::PqSearcher::Create(*codec, tile.search_descriptors.data(),
+                                            tile.search_descriptors.size());
+      if (!s.ok()) return -1;
+      pq = *s;
+    } else {
+      features::MatcherOptions mo;
+      mo.checks = 128;
+      auto loaded = features::Matcher::Load(
+          tile.index_blob, *train, TileSearchType(p.feature_config, tile.descriptor_encoding), mo);
+      if (!loaded.ok()) return -1;
+      m = *loaded;
+    }
     cv::Mat q(0, 64, CV_32F);
     std::vector<int> expect;
     for (size_t k = 0; k < tile.landmark_indices.size(); ++k) {
@@ -47,8 +62,8 @@ double Recall(const featuredb::MapPackage& p, const featuredb::MapPackage& sourc
         expect.push_back(static_cast<int>(k));
       }
     }
-    cv::Mat enc = codec->encoding() == "raw" ? q : *codec->Encode(q);
-    auto knn = m->KnnSearch(enc, 1);
+    auto knn = pq ? pq->KnnSearch(q, 1)
+                  : m->KnnSearch(codec->encoding() == "raw" ? q : *codec->Encode(q), 1);
     for (size_t i = 0; i < expect.size(); ++i) {
       hits += !(*knn)[i].empty() && (*knn)[i][0].train_index == expect[i];
     }
@@ -75,6 +90,7 @@ int main(int argc, char** argv) {
     const char* compress;
     int min_track, cap, trees;
     tiler::KeypointPolicy kp;
+    bool shared_codebook = false;
   };
   const Setting settings[] = {
       {"raw, all keypoints", "none", 0, 0, 4, KeypointPolicy::kAll},
@@ -88,6 +104,11 @@ int main(int argc, char** argv) {
       {"pca24-u8", "pca24-u8", 2, 0, 4, KeypointPolicy::kNone},
       {"pca24-u8, 1 tree", "pca24-u8", 2, 0, 1, KeypointPolicy::kNone},
       {"pca16-u8, 1 tree", "pca16-u8", 2, 0, 1, KeypointPolicy::kNone},
+      {"pq16 (adc)", "pq16", 2, 0, 1, KeypointPolicy::kNone},
+      {"pca32-pq16 (adc)", "pca32-pq16", 2, 0, 1, KeypointPolicy::kNone},
+      {"pca32-pq8 (adc)", "pca32-pq8", 2, 0, 1, KeypointPolicy::kNone},
+      {"pca32-pq16, shared codebook", "pca32-pq16", 2, 0, 1, KeypointPolicy::kNone, true},
+      {"pca32-pq8, shared codebook", "pca32-pq8", 2, 0, 1, KeypointPolicy::kNone, true},
   };
   double raw_recall = 0;
   for (const Setting& s : settings) {
@@ -97,6 +118,7 @@ int main(int argc, char** argv) {
     o.summarize.max_landmarks_per_tile = s.cap;
     o.index.num_trees = s.trees;
     o.keypoints = s.kp;
+    o.shared_codebook = s.shared_codebook;
     TilerSummary sum;
     auto t = BuildTiledPackage(in, o, &sum);
     if (!t.ok()) {
