@@ -30,9 +30,11 @@
 //
 // Orientation (section 4.1): Haar wavelet responses of side 4s in x and y are sampled on a grid of
 // step s inside a circle of radius 6s around the keypoint (s = 1.2 * size / 9), weighted by a
-// Gaussian of sigma 2s, and a window of angle pi/3 sliding around the circle (in 1-degree steps)
-// picks the direction with the largest summed response vector. Wavelets are placed at sub-pixel
-// positions (bilinear interpolation of the integral image, which is exact for box integrals).
+// Gaussian of sigma 2.5s (OpenCV's value; the paper gives 2s, which finds about 2% fewer
+// correct matches under rotation on the bench), and a window of angle pi/3 sliding around the
+// circle (in 1-degree steps) picks the direction with the largest summed response vector.
+// Wavelets are placed at sub-pixel positions (bilinear interpolation of the integral image,
+// which is exact for box integrals).
 // U-SURF (`upright`) skips this and sets angle = -1.
 //
 // Descriptor: the M-SURF layout of Agrawal, Konolige and Blas (CenSurE, ECCV 2008), used by

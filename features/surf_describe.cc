@@ -26,7 +26,7 @@ namespace helimap::features::surf_internal {
 namespace {
 
 constexpr int kOriRadius = 6;      // Orientation samples within radius 6s (paper 4.1).
-constexpr double kOriSigma = 2.0;  // Gaussian weight of orientation samples, in units of s.
+constexpr double kOriSigma = 2.5;  // Orientation Gaussian, units of s (OpenCV's; the paper says 2).
 // Descriptor layout (M-SURF, see DescribeWindow): a window of kDescResponses x kDescResponses
 // Haar responses s apart, 4 x 4 sub-regions of kSubResponses x kSubResponses responses starting
 // every kSubStride responses (so neighbours overlap by kSubResponses - kSubStride).
