@@ -234,5 +234,38 @@ TEST(TilerIndex, ProductQuantizedTilesAreSearchedByAdc) {
   std::remove(path.c_str());
 }
 
+// A shared codebook: one copy in the first tile, identical codes, every tile resolves to it.
+TEST(TilerIndex, SharedCodebookIsStoredOnceAndResolvedByEveryTile) {
+  testing::SyntheticMapOptions so;
+  so.num_landmarks = 1500;
+  const MapPackage in = testing::MakeSyntheticMap(so);
+  TilerOptions o;
+  o.codec = *ParseCompression("pca32-pq16");
+  TilerSummary per_tile, shared;
+  auto a = BuildTiledPackage(in, o, &per_tile);
+  o.shared_codebook = true;
+  auto b = BuildTiledPackage(in, o, &shared);
+  ASSERT_TRUE(a.ok() && b.ok());
+  ASSERT_GT(b->tiles.size(), 2u);
+  ASSERT_EQ(a->tiles.size(), b->tiles.size());
+  EXPECT_EQ(shared.codebook_bytes, b->tiles[0].codebook.size());
+  EXPECT_EQ(per_tile.codebook_bytes, a->tiles.size() * shared.codebook_bytes);
+  for (size_t t = 0; t < b->tiles.size(); ++t) {
+    EXPECT_EQ(b->tiles[t].search_descriptors, a->tiles[t].search_descriptors);
+    EXPECT_EQ(b->tiles[t].codebook.empty(), t > 0);
+    EXPECT_EQ(CodebookTile(*b, b->tiles[t]), &b->tiles[0]);
+    EXPECT_EQ(CodebookTile(*a, a->tiles[t]), &a->tiles[t]);
+  }
+  bool found = false;
+  for (const auto& kv : b->metadata.extra) {
+    if (kv.first == "tiler.codebook") found = kv.second == "shared";
+  }
+  EXPECT_TRUE(found);
+  // Without any codebook a PQ tile cannot be resolved.
+  MapPackage broken = *b;
+  broken.tiles[0].codebook.clear();
+  EXPECT_EQ(CodebookTile(broken, broken.tiles[1]), nullptr);
+}
+
 }  // namespace
 }  // namespace helimap::tiler
