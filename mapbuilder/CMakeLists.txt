@@ -31,4 +31,10 @@ helimap_add_library(helimap_mapbuilder SRCS ${_mb_srcs} DEPS ${_mb_deps})
 set(HELIMAP_MAPBUILDER_PIPELINE ${HELIMAP_MAPBUILDER_PIPELINE} PARENT_SCOPE)
 if(HELIMAP_MAPBUILDER_PIPELINE AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/main.cc)
   helimap_add_executable(mapbuilder SRCS main.cc DEPS helimap_mapbuilder)
+  # `mapbuilder check-orbital` is geomatch's command (geomatch/check_orbital_command.h), present
+  # when geomatch is built.
+  if(TARGET helimap_orbital_check)
+    target_link_libraries(mapbuilder PRIVATE helimap_orbital_check)
+    target_compile_definitions(mapbuilder PRIVATE HELIMAP_HAVE_ORBITAL_CHECK=1)
+  endif()
 endif()

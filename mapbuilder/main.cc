@@ -8,6 +8,10 @@
 #include "base/logging.h"
 #include "mapbuilder/pipeline.h"
 
+#ifdef HELIMAP_HAVE_ORBITAL_CHECK
+#include "geomatch/check_orbital_command.h"
+#endif
+
 namespace helimap::mapbuilder {
 namespace {
 
@@ -214,15 +218,24 @@ int Build(int argc, const char* const* argv) {
 }
 
 int Main(int argc, const char* const* argv) {
-  const std::string usage =
+  std::string usage =
       "usage: mapbuilder build --images DIR | --video FILE [--telemetry FILE] --out PKG "
       "[--work DIR] [options]\n       mapbuilder build --help   (every option)\n";
+#ifdef HELIMAP_HAVE_ORBITAL_CHECK
+  usage +=
+      "       mapbuilder check-orbital PKG --orbital IMAGE [--georef JSON] [--out PKG2] "
+      "[options]   (package vs orbital image; --help for every option)\n";
+#endif
   if (argc < 2 || std::string(argv[1]) == "--help" || std::string(argv[1]) == "-h") {
     std::cout << usage;
     return argc < 2 ? 2 : 0;
   }
   const std::string cmd = argv[1];
   if (cmd == "build") return Build(argc, argv);
+#ifdef HELIMAP_HAVE_ORBITAL_CHECK
+  // geomatch's command expects its own name in argv[0].
+  if (cmd == "check-orbital") return geomatch::RunCheckOrbitalCommand(argc - 1, argv + 1);
+#endif
   std::fprintf(stderr, "mapbuilder: unknown command '%s'\n%s", cmd.c_str(), usage.c_str());
   return 2;
 }

@@ -15,9 +15,9 @@
 #include "base/logging.h"
 #include "colmap_io/database.h"
 #include "colmap_io/model.h"
-#include "features/feature_config.h"
 #include "featuredb/map_data.h"
 #include "featuredb/package_writer.h"
+#include "features/feature_config.h"
 #include "mapbuilder/feature_cache.h"
 #include "mapbuilder/report.h"
 #include "mapbuilder/telemetry.h"
@@ -271,6 +271,13 @@ Expected<InputSet> RunInputStage(const BuildOptions& o, const std::string& work)
   }
   // Intrinsics.
   std::string camera_json = o.camera_json;
+  if (camera_json.empty() && in.is_video) {
+    // A simulator scene keeps the video's own intrinsics beside it (video_cameras.json for
+    // video.mp4); aerial/cameras.json describes the stills, whose size and focal may differ.
+    const std::string own =
+        default_dir + "/" + fs::path(o.video_path).stem().string() + "_cameras.json";
+    if (fs::exists(own)) camera_json = own;
+  }
   if (camera_json.empty() && fs::exists(default_dir + "/cameras.json")) {
     camera_json = default_dir + "/cameras.json";
   }
@@ -387,7 +394,6 @@ std::string FeatureOptionsString(const features::FeatureExtractor::Options& f) {
     << "|" << f.anms_robustness << "|" << f.clahe.clip_limit;
   return s.str();
 }
-
 
 // Descriptor row as floats (binary rows unpacked to 0/1) for medoid selection.
 std::vector<float> RowAsFloats(const cv::Mat& d, int row, features::DescriptorType type) {
