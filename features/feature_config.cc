@@ -16,7 +16,11 @@ namespace {
 
 using Options = FeatureExtractor::Options;
 
-constexpr const char* kConfigVersion = "1";
+// Version of the stored configuration and of what the extractor computes from it. A map whose
+// descriptors were computed by a different version cannot be matched by this build.
+//   1: SURF descriptor with Bay et al.'s / OpenCV's layout (20s window, disjoint 5s cells).
+//   2: SURF descriptor with the M-SURF layout (24s window, overlapping 9s cells; surf.h).
+constexpr const char* kConfigVersion = "2";
 
 // Which part of the options a key belongs to; shared keys are always required.
 enum class Family { kShared, kSurf, kSift, kOrb, kAkaze };
@@ -230,7 +234,9 @@ Expected<FeatureExtractor::Options> FromFeatureConfig(const featuredb::FeatureCo
     if (key == "config_version") {
       if (value != kConfigVersion) {
         return Status::Unsupported("feature config parameter 'config_version': version '" + value +
-                                   "', this build reads version " + kConfigVersion);
+                                   "', this build reads version " + kConfigVersion +
+                                   " (the map's descriptors differ from what this build computes: "
+                                   "rebuild the map with this version)");
       }
       have_version = true;
       continue;

@@ -7,7 +7,7 @@
 //   - FeatureConfig.extractor = FeatureTypeName(type) ("surf", "sift", "rootsift", "orb",
 //     "akaze"; parsed case-insensitively), .equalization = EqualizationName(...), .descriptor_type
 //     and .descriptor_dim = DescriptorInfoFor(options);
-//   - parameters, in a fixed order: "config_version" ("1"), the shared fields ("max_features",
+//   - parameters, in a fixed order: "config_version" ("2"), the shared fields ("max_features",
 //     "selection", "grid_cols", "grid_rows", "anms_robustness", "clahe.clip_limit",
 //     "clahe.tile_cols", "clahe.tile_rows"), then every field of every family ("surf.*",
 //     "sift.*", "orb.*", "akaze.*", named like the Options members).
