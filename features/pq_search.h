@@ -30,8 +30,10 @@
 // ("the first is the match, the second is not"), the corrected estimates
 //   sqrt(max(d1^2 - xi, 0)) < ratio * sqrt(d2^2 + xi),   xi = E[xi(y)] of the codec,
 // on reconstruction distances (PqSearchOptions::ratio_test_correction, on by default).
-// bench/tiler/recall_bench.cc measures the effect on real SURF matches: with pca32_pq16 it keeps
-// 99% of the geometrically correct matches of raw descriptors, against 95% without the correction.
+// bench/tiler/recall_bench.cc measures the effect on real SURF matches (docs/tiler.md): the
+// geometrically correct matches kept relative to raw descriptors go from 98.4% to 102.8% for
+// pq32 and from 90.1% to 93.8% for pca32_pq16; with coarse codes (pq16, 4-d sub-vectors) the
+// correction also admits many wrong matches (precision 0.81 against 0.94 raw).
 #pragma once
 
 #include <cstddef>
