@@ -17,13 +17,15 @@
 //      count, both minimum spanning trees are built and scored by the fraction of shared edges
 //      (graph_match.h) under the map's current alignment; positions are orbital pixels and the
 //      tolerance is edge_tolerance_px orbital pixels (i.e. tied to the orbital GSD).
-//   4. Below the threshold, the region is refined: an initial similarity from descriptor matches
-//      (ratio test, RANSAC similarity, cv::estimateAffinePartial2D), then robust ICP (icp2d.h)
-//      of map-view feature positions onto orbital feature positions; the correction (a 2-D
+//   4. Below the threshold, the region is refined: robust ICP (icp2d.h) of map-view feature
+//      positions onto orbital feature positions, started both from a similarity fitted to
+//      descriptor matches (ratio test, RANSAC, cv::estimateAffinePartial2D) and from the last
+//      accepted correction; the start that raises the score most wins. The correction (a 2-D
 //      similarity in the map frame, heights scaled about the region's mean height) is applied to
-//      the poses and landmarks of every region since the last region that passed, the region's
-//      view is re-made (the orthophoto warped by the correction) and scored again. A refinement
-//      that does not raise the score is undone and reported.
+//      the poses and landmarks of every region since the last region that passed or was refined
+//      (the paper's "since the last executed orbital refinement"), the region's view is re-made
+//      (the orthophoto warped by the correction) and scored again. A refinement that does not
+//      raise the score is undone and reported.
 // Frames: the map frame is taken to be the orbital image's world frame (x east, y north; a map
 // built with geo-registration, or the simulator's world). The orbital image's geo-reference is
 // its world_from_pixel affine (georef.h).
