@@ -7,3 +7,7 @@ helimap_add_test(mapbuilder matching SRCS matching_test.cc DEPS helimap_mapbuild
 if(HELIMAP_MAPBUILDER_PIPELINE)
   helimap_add_test(mapbuilder pipeline SRCS pipeline_test.cc DEPS helimap_mapbuilder TIMEOUT 900)
 endif()
+if(HELIMAP_MAPBUILDER_PIPELINE AND TARGET helimap_sim)
+  helimap_add_test(mapbuilder sim_scene SRCS sim_scene_test.cc DEPS helimap_mapbuilder helimap_sim
+    TIMEOUT 900)
+endif()

@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -15,6 +16,7 @@
 #include "colmap_io/model.h"
 #include "featuredb/package_reader.h"
 #include "mapbuilder/feature_cache.h"
+#include "mapbuilder/geo_registration.h"
 
 namespace helimap::mapbuilder {
 namespace {
@@ -79,13 +81,14 @@ TEST(Pipeline, DefaultOptionsAndBadInput) {
   fs::remove_all(dir);
 }
 
-// A synthetic nadir survey of a flat textured ground: 3 strips of 6 views at 5 m altitude with
-// small random tilts, rendered by the ground-to-image homography of each true camera.
+// A synthetic nadir survey of a flat textured ground: 3 strips of 6 views with small random
+// tilts, rendered by the ground-to-image homography of each true camera. The altitude is
+// `altitude_m` at the first view and climbs linearly by `climb_m` over the flight.
 struct Survey {
   std::vector<Eigen::Vector3d> centres;  // World (x east, y north, z up), metres.
 };
 
-Survey RenderSurvey(const std::string& dir) {
+Survey RenderSurvey(const std::string& dir, double altitude_m = 5.0, double climb_m = 0.0) {
   const double gsd_tex = 0.004;  // Ground texture: 4 mm per pixel over 16 m x 12 m.
   const int tw = 4000, th = 3000;
   cv::Mat tex(th, tw, CV_8UC3);
@@ -108,7 +111,8 @@ Survey RenderSurvey(const std::string& dir) {
   for (int strip = 0; strip < 3; ++strip) {
     for (int k = 0; k < 6; ++k) {
       const int kk = strip % 2 ? 5 - k : k;
-      const Eigen::Vector3d c(4.5 + 1.4 * kk, 3.8 + 1.6 * strip, 5.0 + 0.1 * tilt(rng));
+      const Eigen::Vector3d c(4.5 + 1.4 * kk, 3.8 + 1.6 * strip,
+                              altitude_m + climb_m * index / 17.0 + 0.1 * tilt(rng));
       // Nadir: camera x = east, y = south, z = down; then a small random tilt and yaw.
       Eigen::Matrix3d r_nadir;
       r_nadir << 1, 0, 0, 0, -1, 0, 0, 0, -1;
@@ -196,6 +200,80 @@ TEST(Pipeline, SyntheticSurveyEndToEndAndResume) {
     }
   }
   EXPECT_EQ(again->num_registered, 18);
+  fs::remove_all(dir);
+}
+
+// Caliterra's failure mode, reproduced with a known truth: the survey climbs (4 m -> 6 m, so the
+// image scale changes along the flight) and the GPS altitude drifts upwards three times faster
+// than the aircraft climbs, as a consumer receiver's altitude does. The geo-registered map must
+// keep the camera heights that the images imply (not the GPS altitudes), stay level, and put the
+// camera centres within the GPS horizontal noise. A free 7-DoF fit to the GPS (the plain fit) tilts
+// the map towards the drifting altitudes and fails these bounds.
+TEST(Pipeline, ClimbingSurveyKeepsTrueHeightsDespiteDriftingGpsAltitude) {
+  if (std::system("colmap help > /dev/null 2>&1") != 0) GTEST_SKIP() << "colmap not installed";
+  const std::string dir = TempDir("climb");
+  const Survey truth = RenderSurvey(dir, /*altitude_m=*/4.0, /*climb_m=*/2.0);
+  const geo::Geodetic origin{30.17, -98.09, 300.0};
+  auto enu = geo::EnuConverter::Create(geo::Ellipsoid::Wgs84(), origin);
+  ASSERT_TRUE(enu.ok());
+  {
+    std::mt19937 rng(5);
+    std::normal_distribution<double> noise(0.0, 0.03);
+    std::ofstream gps(dir + "/gps.csv");
+    gps << "name,time_s,lat_deg,lon_deg,alt_m\n";
+    gps.precision(12);
+    for (size_t i = 0; i < truth.centres.size(); ++i) {
+      Eigen::Vector3d g = truth.centres[i] + Eigen::Vector3d(noise(rng), noise(rng), 0.0);
+      g.z() += 6.0 * static_cast<double>(i) / 17.0;  // Drift: +6 m while the truth climbs 2 m.
+      const geo::Geodetic p = enu->FromEnu(g);
+      char name[32];
+      std::snprintf(name, sizeof(name), "%06zu.png", i);
+      gps << name << "," << 2.0 * static_cast<double>(i) << "," << p.lat_deg << "," << p.lon_deg
+          << "," << p.alt_m << "\n";
+    }
+  }
+  BuildOptions o = DefaultBuildOptions();
+  o.images_dir = dir + "/images";
+  o.out_package = dir + "/map.hmap";
+  o.features.max_features = 2500;
+  o.enu_origin = origin;  // Map frame = ENU at the scene origin = the truth frame.
+  o.georef.inlier_threshold_m = 1.0;
+  o.georef.huber_scale_m = 0.1;
+  auto r = BuildMap(o);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  EXPECT_EQ(r->num_registered, 18);
+  EXPECT_EQ(r->georef_method, "gps-sim3");
+  EXPECT_LT(r->mean_reprojection_error_px, 1.0);
+  EXPECT_LT(r->gps_rms_horizontal_m, 0.08);
+  EXPECT_GT(r->gps_rms_vertical_m, 1.0);  // The drift stays a residual of the GPS, not the map.
+  auto rec = colmap::ReadBinaryModel(r->work_dir + "/model_georef");
+  ASSERT_TRUE(rec.ok());
+  // The ground (z = 0 in the truth) is level in the map: landmark heights spread by the tiny
+  // relief of the texture only, and no trend with x or y.
+  std::vector<double> ground;
+  Eigen::Matrix3d ata = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d atb = Eigen::Vector3d::Zero();
+  for (const auto& [id, p] : rec->points3d) {
+    ground.push_back(p.xyz[2]);
+    const Eigen::Vector3d a(p.xyz[0], p.xyz[1], 1.0);
+    ata += a * a.transpose();
+    atb += a * p.xyz[2];
+  }
+  const Eigen::Vector3d plane = ata.ldlt().solve(atb);  // z = gx x + gy y + z0.
+  EXPECT_LT(std::hypot(plane[0], plane[1]), std::tan(1.0 * M_PI / 180.0)) << "map tilted";
+  std::nth_element(ground.begin(), ground.begin() + static_cast<long>(ground.size() / 2),
+                   ground.end());
+  const double ground_z = ground[ground.size() / 2];
+  double worst_height = 0, sum_h2 = 0;
+  for (const auto& [id, im] : rec->images) {
+    const auto c = colmap::ImageCentre(im);
+    const Eigen::Vector3d& t = truth.centres[static_cast<size_t>(std::stoi(im.name.substr(0, 6)))];
+    worst_height = std::max(worst_height, std::abs((c[2] - ground_z) - t.z()));
+    sum_h2 += std::pow(c[0] - t.x(), 2) + std::pow(c[1] - t.y(), 2);
+  }
+  // Heights 4..6 m recovered to 2.5 % (the GPS would say 4..12 m).
+  EXPECT_LT(worst_height, 0.1) << "camera heights above the ground differ from the truth";
+  EXPECT_LT(std::sqrt(sum_h2 / 18.0), 0.05) << "horizontal camera centres vs truth";
   fs::remove_all(dir);
 }
 

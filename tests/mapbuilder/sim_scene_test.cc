@@ -1,0 +1,165 @@
+// End to end on the simulator's small scene (sim::WriteScene in-process, real `colmap mapper`):
+// the survey stills and the survey video of the same flight must both give a complete map whose
+// camera centres match the simulator's truth after a similarity alignment; the video map must
+// register as completely as the stills and be accurate to a few of its (coarser) pixels.
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <map>
+#include <sstream>
+#include <string>
+
+#include "colmap_io/model.h"
+#include "mapbuilder/geo_registration.h"
+#include "mapbuilder/pipeline.h"
+#include "sim/scene.h"
+
+namespace helimap::mapbuilder {
+namespace {
+namespace fs = std::filesystem;
+
+// Camera centres (world frame) by the first column of a simulator poses CSV
+// (`name|frame,time_s,qw,qx,qy,qz,tx,ty,tz`, cam_from_world).
+std::map<std::string, Eigen::Vector3d> ReadTruthCentres(const std::string& path) {
+  std::map<std::string, Eigen::Vector3d> out;
+  std::ifstream in(path);
+  std::string line;
+  std::getline(in, line);  // Header.
+  while (std::getline(in, line)) {
+    std::stringstream ss(line);
+    std::string key, cell;
+    std::getline(ss, key, ',');
+    double v[8];
+    for (double& x : v) {
+      std::getline(ss, cell, ',');
+      x = std::stod(cell);
+    }
+    const Eigen::Quaterniond q(v[1], v[2], v[3], v[4]);
+    out[key] = -(q.normalized().toRotationMatrix().transpose() * Eigen::Vector3d(v[5], v[6], v[7]));
+  }
+  return out;
+}
+
+// Quality of a built map against the truth.
+struct MapQuality {
+  int registered = 0;
+  int offered = 0;
+  double centre_rms_m = 0.0;  // After a least-squares similarity to the truth centres.
+  double scale = 0.0;         // Of that similarity (1 when the map is metric and correct).
+};
+
+// Aligns the registered centres of `work`/model_georef to the truth; `truth_key` maps an image
+// name of the model to the key of the truth CSV.
+MapQuality Evaluate(const BuildReport& r, const std::map<std::string, Eigen::Vector3d>& truth,
+                    const std::function<std::string(const std::string&)>& truth_key) {
+  MapQuality q;
+  q.registered = r.num_registered;
+  q.offered = r.num_used_images;
+  auto rec = colmap::ReadBinaryModel(r.work_dir + "/model_georef");
+  EXPECT_TRUE(rec.ok()) << rec.status().ToString();
+  if (!rec.ok()) return q;
+  std::vector<Eigen::Vector3d> est, gt;
+  for (const auto& [id, im] : rec->images) {
+    auto it = truth.find(truth_key(im.name));
+    EXPECT_NE(it, truth.end()) << "no truth pose for " << im.name;
+    if (it == truth.end()) continue;
+    const auto c = colmap::ImageCentre(im);
+    est.push_back({c[0], c[1], c[2]});
+    gt.push_back(it->second);
+  }
+  auto align = geo::EstimateSim3Umeyama(est, gt);
+  EXPECT_TRUE(align.ok());
+  if (!align.ok()) return q;
+  double sum = 0;
+  for (size_t i = 0; i < est.size(); ++i) sum += (align->Apply(est[i]) - gt[i]).squaredNorm();
+  q.centre_rms_m = std::sqrt(sum / static_cast<double>(est.size()));
+  q.scale = align->scale;
+  return q;
+}
+
+class SimScene : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    if (std::system("colmap help > /dev/null 2>&1") != 0) return;
+    dir_ = new std::string(
+        (fs::temp_directory_path() / ("helimap_mb_sim_" + std::to_string(::getpid()))).string());
+    fs::remove_all(*dir_);
+    auto o = sim::SceneOptions::FromPreset("small", sim::TerrainType::kRich, /*seed=*/1);
+    ASSERT_TRUE(o.ok()) << o.status().ToString();
+    o->write_rover_images = false;
+    o->write_truth_images = false;
+    auto s = sim::WriteScene(*o, *dir_);
+    ASSERT_TRUE(s.ok()) << s.status().ToString();
+    ASSERT_FALSE(s->video_path.empty()) << "the small preset writes no video";
+    video_path_ = new std::string(s->video_path);
+  }
+  static void TearDownTestSuite() {
+    if (dir_ && !std::getenv("HELIMAP_KEEP_TEST_OUTPUT")) fs::remove_all(*dir_);
+    delete dir_;
+    delete video_path_;
+    dir_ = nullptr;
+    video_path_ = nullptr;
+  }
+  void SetUp() override {
+    if (!dir_) GTEST_SKIP() << "colmap not installed";
+  }
+  static std::string* dir_;
+  static std::string* video_path_;
+};
+std::string* SimScene::dir_ = nullptr;
+std::string* SimScene::video_path_ = nullptr;
+
+TEST_F(SimScene, StillsAndVideoBothGiveCompleteAccurateMaps) {
+  // Stills: cameras.json and gps.csv are picked up from the scene's aerial/ folder.
+  BuildOptions stills = DefaultBuildOptions();
+  stills.images_dir = *dir_ + "/aerial/images";
+  stills.out_package = *dir_ + "/stills.hmap";
+  auto rs = BuildMap(stills);
+  ASSERT_TRUE(rs.ok()) << rs.status().ToString();
+  EXPECT_EQ(rs->georef_method, "gps-sim3");
+  const MapQuality qs = Evaluate(*rs, ReadTruthCentres(*dir_ + "/aerial/poses.csv"),
+                                 [](const std::string& n) { return n; });
+
+  // Video: keyframes frame_NNNNNN.png, video_cameras.json and video_telemetry.csv beside it.
+  BuildOptions video = DefaultBuildOptions();
+  video.video_path = *video_path_;
+  video.out_package = *dir_ + "/video.hmap";
+  // The frames have a quarter of the stills' area (256x192): a lower SURF threshold keeps ~260
+  // features per frame (the default 1000 keeps ~200 and doubles the centre error).
+  video.features.surf.hessian_threshold = 200;
+  auto rv = BuildMap(video);
+  ASSERT_TRUE(rv.ok()) << rv.status().ToString();
+  EXPECT_EQ(rv->georef_method, "gps-sim3");
+  const MapQuality qv =
+      Evaluate(*rv, ReadTruthCentres(*dir_ + "/aerial/video_poses.csv"), [](const std::string& n) {
+        return std::to_string(std::stoi(n.substr(6, 6)));  // frame_000012.png -> "12".
+      });
+
+  std::printf("stills: %d/%d registered, centres %.4f m RMS, scale %.4f, GPS %.3f m\n",
+              qs.registered, qs.offered, qs.centre_rms_m, qs.scale, rs->gps_rms_horizontal_m);
+  std::printf("video:  %d/%d keyframes registered, centres %.4f m RMS, scale %.4f, GPS %.3f m\n",
+              qv.registered, qv.offered, qv.centre_rms_m, qv.scale, rv->gps_rms_horizontal_m);
+  // Stills: all registered, centres to a centimetre at 3.5 m altitude.
+  EXPECT_EQ(qs.registered, qs.offered);
+  EXPECT_GE(qs.offered, 25);
+  EXPECT_LT(qs.centre_rms_m, 0.01);
+  EXPECT_LT(rs->mean_reprojection_error_px, 1.0);
+  // Video: enough keyframes, the same registered fraction (at most one keyframe lost), centres
+  // within 5 cm: about 3 pixels of the video's 1.75 cm ground sampling distance (measured: 2.9 cm;
+  // the stills reach ~0.5 pixel, the compressed quarter-size frames ~1.7).
+  EXPECT_GE(qv.offered, 10);
+  EXPECT_GE(qv.registered, qv.offered - 1);
+  EXPECT_LT(qv.centre_rms_m, 0.05);
+  EXPECT_LT(rv->mean_reprojection_error_px, 1.0);
+  // Both are metric through the GPS (sigma 0.5 m horizontally over a ~4 m survey): scale to 20 %.
+  EXPECT_NEAR(qs.scale, 1.0, 0.2);
+  EXPECT_NEAR(qv.scale, 1.0, 0.2);
+}
+
+}  // namespace
+}  // namespace helimap::mapbuilder
