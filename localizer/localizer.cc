@@ -9,8 +9,10 @@
 
 #include "base/logging.h"
 #include "featuredb/package_reader.h"
+#include "features/descriptor_codec.h"
 #include "features/feature_config.h"
 #include "features/feature_extractor.h"
+#include "features/pq_search.h"
 
 namespace helimap {
 namespace localizer {
@@ -87,12 +89,21 @@ struct MapImageInfo {
   CameraIntrinsics camera;
 };
 
+// One tile's search data, prepared on first use. A tiled package stores per tile the encoded
+// search descriptors (row i = landmark landmark_indices[i]), the codec's codebook and a prebuilt
+// index over exactly those rows (docs/tiler.md); the query is encoded with the same codec, or, for
+// product-quantized tiles, searched by asymmetric distance (features/pq_search.h). A package
+// without search descriptors (straight from the map builder) is searched on its landmark
+// descriptors with an index built here.
 struct TileSearch {
   bool ready = false;
   Status status;
   std::vector<uint32_t> landmark_indices;
-  cv::Mat descriptors;
-  std::optional<features::Matcher> matcher;
+  cv::Mat descriptors;                             // Search rows (a copy or a mapped view).
+  std::optional<features::DescriptorCodec> codec;  // Set for encodings other than raw.
+  std::optional<features::Matcher> matcher;        // L2 / Hamming search.
+  std::optional<features::PqSearcher> pq;          // ADC search over PQ codes.
+  bool used_prebuilt_index = false;
 };
 
 struct Localizer::Impl {
@@ -110,42 +121,138 @@ struct Localizer::Impl {
   double map_gsd_m = 0.0;
   mutable std::mutex mutex;
   mutable std::vector<TileSearch> tiles;
+  mutable std::map<std::string, features::DescriptorCodec> shared_codecs;  // By encoding.
 
   Status PrepareTile(size_t t) const {
     TileSearch& ts = tiles[t];
     if (ts.ready) return ts.status;
     ts.ready = true;
-    auto view = reader.Tile(t);
-    if (!view.ok()) return ts.status = view.status();
-    ts.landmark_indices.assign(view->landmark_indices.begin(), view->landmark_indices.end());
-    const int type = features::DescriptorMatType(descriptor_type);
-    const size_t row_bytes = landmark_descriptors.row_bytes;
-    const int cols = static_cast<int>(type == CV_32F ? row_bytes / 4 : row_bytes);
-    ts.descriptors.create(static_cast<int>(ts.landmark_indices.size()), cols, type);
-    for (size_t i = 0; i < ts.landmark_indices.size(); ++i) {
-      std::memcpy(ts.descriptors.ptr(static_cast<int>(i)),
-                  landmark_descriptors.Row(ts.landmark_indices[i]), row_bytes);
+    ts.status = PrepareTileUncached(t, &ts);
+    if (!ts.status.ok()) {
+      ts.status = ts.status.WithContext(reader.path() + ": tile " + std::to_string(t));
     }
-    if (ts.landmark_indices.empty()) return ts.status = Status::Ok();
-    if (!view->index_kind.empty() && !view->index_blob.empty()) {
+    return ts.status;
+  }
+
+  Status PrepareTileUncached(size_t t, TileSearch* ts) const {
+    HELIMAP_ASSIGN_OR_RETURN(featuredb::TileView view, reader.Tile(t));
+    ts->landmark_indices.assign(view.landmark_indices.begin(), view.landmark_indices.end());
+    const size_t rows = ts->landmark_indices.size();
+    if (rows == 0) return Status::Ok();
+    const std::string encoding(view.descriptor_encoding);
+    const bool has_search = !view.search_descriptors.empty();
+    const size_t row_bytes = landmark_descriptors.row_bytes;
+    features::DescriptorType type = descriptor_type;
+    uint8_t* search_bytes = const_cast<uint8_t*>(view.search_descriptors.data());
+    if (has_search && !encoding.empty() && encoding != "raw") {
+      HELIMAP_ASSIGN_OR_RETURN(features::DescriptorCodec codec, TileCodec(t, view));
+      if (descriptor_type != features::DescriptorType::kFloat32 ||
+          static_cast<size_t>(codec.input_dim()) * 4 != row_bytes) {
+        return Status::Corruption("codec " + encoding + " expects " +
+                                  std::to_string(codec.input_dim()) +
+                                  "-dimensional float descriptors, the package's are not");
+      }
+      if (view.search_descriptors.size() != rows * codec.EncodedRowBytes()) {
+        return Status::Corruption(std::to_string(view.search_descriptors.size()) +
+                                  " search descriptor bytes for " + std::to_string(rows) +
+                                  " landmarks of " + std::to_string(codec.EncodedRowBytes()) +
+                                  " bytes (" + encoding + ")");
+      }
+      if (codec.product_quantized()) {
+        HELIMAP_ASSIGN_OR_RETURN(features::PqSearcher pq,
+                                 features::PqSearcher::Create(codec, view.search_descriptors.data(),
+                                                              view.search_descriptors.size()));
+        ts->pq = std::move(pq);
+        ts->codec = std::move(codec);
+        return Status::Ok();
+      }
+      type =
+          codec.quantized() ? features::DescriptorType::kUint8 : features::DescriptorType::kFloat32;
+      ts->descriptors = cv::Mat(static_cast<int>(rows), codec.output_dim(),
+                                codec.quantized() ? CV_8U : CV_32F, search_bytes);
+      ts->codec = std::move(codec);
+    } else {
+      const int mat_type = features::DescriptorMatType(descriptor_type);
+      const int cols = static_cast<int>(mat_type == CV_32F ? row_bytes / 4 : row_bytes);
+      if (has_search) {
+        if (view.search_descriptors.size() != rows * row_bytes) {
+          return Status::Corruption(std::to_string(view.search_descriptors.size()) +
+                                    " raw search descriptor bytes for " + std::to_string(rows) +
+                                    " landmarks of " + std::to_string(row_bytes) + " bytes");
+        }
+        ts->descriptors = cv::Mat(static_cast<int>(rows), cols, mat_type, search_bytes);
+      } else {
+        ts->descriptors.create(static_cast<int>(rows), cols, mat_type);
+        for (size_t i = 0; i < rows; ++i) {
+          std::memcpy(ts->descriptors.ptr(static_cast<int>(i)),
+                      landmark_descriptors.Row(ts->landmark_indices[i]), row_bytes);
+        }
+      }
+    }
+    // Mapped float rows are 4-byte aligned in a package written by featuredb; copy otherwise.
+    if (ts->descriptors.type() == CV_32F &&
+        reinterpret_cast<uintptr_t>(ts->descriptors.data) % alignof(float) != 0) {
+      ts->descriptors = ts->descriptors.clone();
+    }
+    if (!view.index_kind.empty() && !view.index_blob.empty()) {
       features::MatcherOptions mo = options.matcher;
-      auto algo = features::MatchAlgorithmFromName(std::string(view->index_kind));
+      auto algo = features::MatchAlgorithmFromName(std::string(view.index_kind));
       if (algo.ok()) {
         mo.algorithm = *algo;
-        auto m = features::Matcher::Load(view->index_blob.data(), view->index_blob.size(),
-                                         ts.descriptors, descriptor_type, mo);
+        auto m = features::Matcher::Load(view.index_blob.data(), view.index_blob.size(),
+                                         ts->descriptors, type, mo);
         if (m.ok()) {
-          ts.matcher = std::move(m).value();
-          return ts.status = Status::Ok();
+          ts->matcher = std::move(m).value();
+          ts->used_prebuilt_index = true;
+          return Status::Ok();
         }
         HLOG(WARNING) << reader.path() << ": tile " << t << ": index blob unusable ("
                       << m.status().ToString() << "), rebuilding";
       }
     }
-    auto m = features::Matcher::Build(ts.descriptors, descriptor_type, options.matcher);
-    if (!m.ok()) return ts.status = m.status().WithContext(reader.path() + ": tile index");
-    ts.matcher = std::move(m).value();
-    return ts.status = Status::Ok();
+    features::MatcherOptions mo = options.matcher;
+    if (type == features::DescriptorType::kBinary &&
+        mo.algorithm == features::MatchAlgorithm::kFlannKdTree) {
+      mo.algorithm = features::MatchAlgorithm::kFlannHierarchical;
+    }
+    HELIMAP_ASSIGN_OR_RETURN(features::Matcher m,
+                             features::Matcher::Build(ts->descriptors, type, mo));
+    ts->matcher = std::move(m);
+    return Status::Ok();
+  }
+
+  // The codec of tile `t`: its own codebook, or, for a package tiled with a shared codebook (the
+  // tiler's --shared-codebook; metadata tiler.codebook = shared), the codebook of the first tile
+  // with the same encoding that has one (docs/tiler.md).
+  Expected<features::DescriptorCodec> TileCodec(size_t t, const featuredb::TileView& view) const {
+    const std::string encoding(view.descriptor_encoding);
+    if (!view.codebook.empty()) {
+      return features::DescriptorCodec::Load(encoding, view.codebook.data(), view.codebook.size());
+    }
+    const auto cached = shared_codecs.find(encoding);
+    if (cached != shared_codecs.end()) return cached->second;
+    for (size_t u = 0; u < tiles.size(); ++u) {
+      if (u == t) continue;
+      HELIMAP_ASSIGN_OR_RETURN(featuredb::TileView other, reader.Tile(u));
+      if (other.descriptor_encoding != view.descriptor_encoding || other.codebook.empty()) continue;
+      HELIMAP_ASSIGN_OR_RETURN(
+          features::DescriptorCodec codec,
+          features::DescriptorCodec::Load(encoding, other.codebook.data(), other.codebook.size()));
+      shared_codecs.emplace(encoding, codec);
+      return codec;
+    }
+    return Status::Corruption("encoding " + encoding +
+                              " needs a codebook, and no tile of the package has one");
+  }
+
+  // Matches the query descriptors against one prepared tile, encoding them with its codec.
+  Expected<std::vector<cv::DMatch>> MatchTile(const TileSearch& ts, const cv::Mat& query) const {
+    if (!ts.codec) return ts.matcher->Match(query);
+    cv::Mat q = query;
+    if (q.type() != CV_32F) q.convertTo(q, CV_32F);
+    if (ts.pq) return ts.pq->Match(q, options.matcher);
+    HELIMAP_ASSIGN_OR_RETURN(cv::Mat encoded, ts.codec->Encode(q));
+    return ts.matcher->Match(encoded);
   }
 
   double GroundZ(double x, double y) const {
@@ -329,9 +436,11 @@ Expected<LocalizationResult> Localizer::LocalizeImage(const cv::Mat& image,
       }
       HELIMAP_RETURN_IF_ERROR(m.PrepareTile(t));
       const TileSearch& ts = m.tiles[t];
-      if (!ts.matcher) continue;
+      if (!ts.matcher && !ts.pq) continue;
       ++result.num_tiles_searched;
-      HELIMAP_ASSIGN_OR_RETURN(std::vector<cv::DMatch> matches, ts.matcher->Match(qf.descriptors));
+      if (ts.used_prebuilt_index || ts.pq) ++result.num_tiles_prebuilt_index;
+      if (ts.codec) ++result.num_tiles_compressed;
+      HELIMAP_ASSIGN_OR_RETURN(std::vector<cv::DMatch> matches, m.MatchTile(ts, qf.descriptors));
       for (const cv::DMatch& d : matches) {
         if (d.distance < best[d.queryIdx].first) {
           best[d.queryIdx] = {d.distance, ts.landmark_indices[d.trainIdx]};

@@ -87,6 +87,11 @@ struct LocalizationResult {
   int num_query_features = 0;
   int num_matches = 0;  // Query -> landmark matches after the ratio test.
   int num_tiles_searched = 0;
+  // Of them, tiles searched with what the package stores (its prebuilt index blob, or PQ codes
+  // searched by ADC), so with no index build on the rover; and tiles whose search rows are
+  // compressed (a codec in the tile: u8, PCA or product quantization).
+  int num_tiles_prebuilt_index = 0;
+  int num_tiles_compressed = 0;
   std::vector<CandidateLocation> candidates;  // Sorted by probability, descending.
   std::optional<PnpResult> pnp;               // Set when a PnP pose passed its thresholds.
   std::optional<Pose2> rover_pose;            // From the PnP pose and the mount.

@@ -104,6 +104,9 @@ int RunImage(int argc, const char* const* argv) {
     j["message"] = r->message;
     j["num_query_features"] = r->num_query_features;
     j["num_matches"] = r->num_matches;
+    j["num_tiles_searched"] = r->num_tiles_searched;
+    j["num_tiles_prebuilt_index"] = r->num_tiles_prebuilt_index;
+    j["num_tiles_compressed"] = r->num_tiles_compressed;
     j["candidates"] = nlohmann::json::array();
     for (const auto& c : r->candidates) {
       j["candidates"].push_back(
@@ -199,6 +202,13 @@ int RunSequence(int argc, const char* const* argv) {
   args.AddOption("prior", "initial belief within r metres of x,y: x,y,r");
   args.AddOption("seed", "random seed of the filter", "1");
   args.AddOption("particles", "number of particles", "3000");
+  args.AddOption("sigma",
+                 "observation kernel between look points, metres (default: from the map "
+                 "extent D, clamp(D/16, 0.25, 2))");
+  args.AddOption("mode-cell", "mode histogram cell, metres (default: clamp(D/16, 0.25, 1))");
+  args.AddOption("mode-radius",
+                 "particles within this of a mode peak form the mode, metres "
+                 "(default: twice the cell)");
   if (Status s = args.Parse(argc, argv, 2); !s.ok()) return ExitWithError(kProgram, s);
   if (args.help_requested()) {
     std::cout << args.Help();
@@ -225,9 +235,24 @@ int RunSequence(int argc, const char* const* argv) {
   auto particles = args.GetInt("particles");
   if (!seed.ok()) return ExitWithError(kProgram, seed.status());
   if (!particles.ok()) return ExitWithError(kProgram, particles.status());
-  RoverTracker::Options to;
+  RoverTracker::Options to = RoverTracker::ScaledToMap(loc->bounds(), RoverTracker::Options());
   to.filter.seed = static_cast<uint64_t>(*seed);
   to.filter.num_particles = static_cast<int>(*particles);
+  const std::pair<const char*, double*> lengths[] = {{"sigma", &to.observation.sigma_m},
+                                                     {"mode-cell", &to.filter.mode_cell_m},
+                                                     {"mode-radius", &to.filter.mode_radius_m}};
+  for (const auto& [name, field] : lengths) {
+    if (!args.Has(name)) continue;
+    auto v = args.GetDouble(name);
+    if (!v.ok()) return ExitWithError(kProgram, v.status());
+    *field = *v;
+  }
+  if (args.Has("mode-cell") && !args.Has("mode-radius")) {
+    to.filter.mode_radius_m = 2.0 * to.filter.mode_cell_m;
+  }
+  HLOG(INFO) << "filter: " << to.filter.num_particles << " particles, mode cell "
+             << to.filter.mode_cell_m << " m, mode radius " << to.filter.mode_radius_m
+             << " m, observation sigma " << to.observation.sigma_m << " m";
   if (Status s = to.Check(); !s.ok()) return ExitWithError(kProgram, s);
   RoverTracker tracker(&*loc, *camera, to);
   if (args.Has("prior")) {

@@ -1,12 +1,26 @@
 #include "localizer/tracker.h"
 
+#include <algorithm>
+
 namespace helimap {
 namespace localizer {
 
 Status RoverTracker::Options::Check() const {
   HELIMAP_RETURN_IF_ERROR(filter.Check());
   HELIMAP_RETURN_IF_ERROR(observation.Check());
+  if (!(converged_search_margin_m >= 0.0)) {
+    return Status::InvalidArgument("RoverTracker::Options.converged_search_margin_m must be >= 0");
+  }
   return Status::Ok();
+}
+
+RoverTracker::Options RoverTracker::ScaledToMap(const MapBounds& bounds, Options base) {
+  const double d = std::max(bounds.Width(), bounds.Height());
+  if (!(d > 0.0)) return base;
+  base.filter.mode_cell_m = std::clamp(d / 16.0, 0.25, 1.0);
+  base.filter.mode_radius_m = 2.0 * base.filter.mode_cell_m;
+  base.observation.sigma_m = std::clamp(d / 16.0, 0.25, 2.0);
+  return base;
 }
 
 RoverTracker::RoverTracker(const Localizer* localizer, const CameraIntrinsics& camera,
@@ -26,8 +40,22 @@ Expected<TrackStep> RoverTracker::Step(const OdometryIncrement* odometry, const 
   TrackStep out;
   out.step = steps_++;
   if (odometry != nullptr) filter_.Predict(*odometry);
+  // The belief before this frame's update (after the prediction) may narrow the tile search.
+  const BeliefSummary& before = filter_.Summary();
+  std::optional<PriorRegion> prior;
+  if (options_.converged_search_margin_m > 0.0 && before.converged) {
+    prior =
+        PriorRegion{before.mean.x_m, before.mean.y_m,
+                    localizer_->options().look_max_range_m + options_.converged_search_margin_m};
+  }
   HELIMAP_ASSIGN_OR_RETURN(LocalizationResult r,
-                           localizer_->LocalizeImage(image, camera_, nullptr));
+                           localizer_->LocalizeImage(image, camera_, prior ? &*prior : nullptr));
+  out.searched_near_belief = prior.has_value();
+  out.num_tiles_searched = r.num_tiles_searched;
+  if (prior && !r.localized) {
+    HELIMAP_ASSIGN_OR_RETURN(r, localizer_->LocalizeImage(image, camera_, nullptr));
+    out.num_tiles_searched += r.num_tiles_searched;
+  }
   out.localized = r.localized;
   out.num_candidates = static_cast<int>(r.candidates.size());
   out.num_matches = r.num_matches;

@@ -1,7 +1,8 @@
 // Benchmarks of the rover localizer on simulated scenes (run by hand; prints tables).
 //   bench_localizer oracle --scene DIR --out MAP.hmap [--stride N]
 //   bench_localizer run --scene DIR --map MAP.hmap [knobs]       one traverse, per-step lines
-//   bench_localizer accuracy [--work DIR] [--seeds N] [--terrains rich,poor,repetitive] [knobs]
+//   bench_localizer accuracy [--work DIR] [--seeds N] [--terrains rich,poor,repetitive]
+//                            [--rover-steps N] [--map-source oracle|mapbuilder --bin DIR] [knobs]
 //   bench_localizer latency --scene DIR --map MAP.hmap            per-query time, peak memory
 // Knobs: --perspective, --sigma M, --heading-sigma RAD, --min-inliers N, --no-pnp, --no-hypotheses,
 // --particles N, --filter-seed N.
@@ -18,9 +19,11 @@
 #include "base/cli.h"
 #include "base/file_util.h"
 #include "base/logging.h"
+#include "featuredb/package_reader.h"
 #include "localizer/io.h"
 #include "localizer/localizer.h"
 #include "localizer/tracker.h"
+#include "sim/evaluate.h"
 #include "sim/scene.h"
 #include "tests/localizer/oracle_map.h"
 
@@ -85,6 +88,24 @@ struct RunFigures {
   int post_kidnap_updates = 0;      // Updates after it.
 };
 
+// world_from_map for a package: Umeyama on its aerial camera centres against the scene's true
+// stills (identity, up to numerics, for an oracle map; a map builder's package is registered to
+// noisy GPS and its frame must be aligned before errors mean anything), as `evaluate --map` does.
+Expected<sim::MapAlignment> AlignPackage(const std::string& scene, const std::string& map) {
+  HELIMAP_ASSIGN_OR_RETURN(sim::GroundTruth gt, sim::ReadGroundTruth(scene));
+  HELIMAP_ASSIGN_OR_RETURN(featuredb::PackageReader reader, featuredb::PackageReader::Open(map));
+  std::vector<std::pair<std::string, Eigen::Vector3d>> centres;
+  for (size_t i = 0; i < reader.num_images(); ++i) {
+    HELIMAP_ASSIGN_OR_RETURN(featuredb::ImageView v, reader.Image(i));
+    const Eigen::Quaterniond q(v.record->cam_from_map_q[0], v.record->cam_from_map_q[1],
+                               v.record->cam_from_map_q[2], v.record->cam_from_map_q[3]);
+    const Eigen::Vector3d t(v.record->cam_from_map_t[0], v.record->cam_from_map_t[1],
+                            v.record->cam_from_map_t[2]);
+    centres.emplace_back(std::string(v.name), -(q.normalized().toRotationMatrix().transpose() * t));
+  }
+  return sim::AlignMapToTruth(gt, centres);
+}
+
 Expected<RunFigures> RunTraverse(const std::string& scene, const std::string& map,
                                  const Knobs& knobs, long long kidnap_step, long long kidnap_skip,
                                  bool verbose) {
@@ -94,6 +115,7 @@ Expected<RunFigures> RunTraverse(const std::string& scene, const std::string& ma
   HELIMAP_ASSIGN_OR_RETURN(auto frames, ListImages(scene + "/rover/images"));
   HELIMAP_ASSIGN_OR_RETURN(Localizer loc, Localizer::Open(map, knobs.loc));
   RoverTracker tracker(&loc, camera, knobs.track);
+  HELIMAP_ASSIGN_OR_RETURN(const sim::MapAlignment align, AlignPackage(scene, map));
   RunFigures f;
   const size_t n = std::min({odo.size(), truth.size(), frames.size()});
   // A kidnapped rover: frames 0..K-1, then K+D, K+D+1, ... with the odometry of step K reported
@@ -123,7 +145,14 @@ Expected<RunFigures> RunTraverse(const std::string& scene, const std::string& ma
     const OdometryIncrement* u = s == 0 ? nullptr : teleport ? &odo[s].u : &odo[k].u;
     const bool after_kidnap = kidnap_step >= 0 && static_cast<long long>(s) >= kidnap_step;
     HELIMAP_ASSIGN_OR_RETURN(TrackStep st, tracker.Step(u, image));
-    const BeliefSummary& b = st.belief;
+    BeliefSummary b = st.belief;
+    {  // The belief in the world frame.
+      const Eigen::Vector3d w =
+          align.scale * align.R * Eigen::Vector3d(b.mean.x_m, b.mean.y_m, 0.0) + align.t;
+      b.mean.x_m = w.x();
+      b.mean.y_m = w.y();
+      b.mean.heading_rad = WrapAngle(b.mean.heading_rad + align.yaw_rad);
+    }
     const Pose2& t = truth[k].pose;
     const double e = std::hypot(b.mean.x_m - t.x_m, b.mean.y_m - t.y_m);
     const double eh = std::abs(WrapAngle(b.mean.heading_rad - t.heading_rad)) * 180 / kPi;
@@ -215,8 +244,9 @@ int RunOne(int argc, const char* const* argv) {
 // A scene of the accuracy table, generated on first use under `work`.
 // `rover_sun` "AZ,EL" in degrees (empty: the aerial sun).
 Expected<std::string> EnsureScene(const std::string& work, const std::string& terrain, int seed,
-                                  const std::vector<double>& rover_sun) {
+                                  const std::vector<double>& rover_sun, int rover_steps = 0) {
   std::string name = "small_" + terrain + "_" + std::to_string(seed);
+  if (rover_steps > 0) name += "_steps" + std::to_string(rover_steps);
   if (rover_sun.size() == 2) {
     name += "_sun" + std::to_string(static_cast<int>(rover_sun[0])) + "_" +
             std::to_string(static_cast<int>(rover_sun[1]));
@@ -233,6 +263,7 @@ Expected<std::string> EnsureScene(const std::string& work, const std::string& te
   HELIMAP_ASSIGN_OR_RETURN(sim::SceneOptions o, sim::SceneOptions::FromPreset(
                                                     "small", type, static_cast<uint64_t>(seed)));
   o.survey.video_fps = 0;
+  if (rover_steps > 0) o.rover.steps = rover_steps;
   if (rover_sun.size() == 2) o.rover_sun = sim::SunAngles{rover_sun[0], rover_sun[1]};
   HLOG(INFO) << "generating " << dir;
   HELIMAP_RETURN_IF_ERROR(sim::WriteScene(o, dir).status());
@@ -248,6 +279,26 @@ Expected<std::string> EnsureMap(const std::string& scene, const std::string& eq)
   if (eq == "clahe") o.features.equalization = features::Equalization::kClahe;
   HELIMAP_RETURN_IF_ERROR(testing::BuildOracleMap(scene, path, o).status());
   return path;
+}
+
+// The real chain's map of a scene: `mapbuilder build` on the aerial stills, then `tiler build`
+// (default tiling), both run once and kept in the scene folder.
+Expected<std::string> EnsureBuiltMap(const std::string& scene, const std::string& bin) {
+  const std::string built = scene + "/mapbuilder.hmap", tiled = scene + "/mapbuilder_tiled.hmap";
+  if (PathExists(tiled)) return tiled;
+  const std::string mb = bin + "/mapbuilder build --images " + scene + "/aerial/images --out " +
+                         built + " > " + scene + "/mapbuilder.log 2>&1";
+  HLOG(INFO) << "building " << built;
+  if (std::system(mb.c_str()) != 0) {
+    return Status::ExternalError("mapbuilder failed on " + scene + " (see " + scene +
+                                 "/mapbuilder.log)");
+  }
+  const std::string tl =
+      bin + "/tiler build " + built + " --out " + tiled + " > " + scene + "/tiler.log 2>&1";
+  if (std::system(tl.c_str()) != 0) {
+    return Status::ExternalError("tiler failed on " + built + " (see " + scene + "/tiler.log)");
+  }
+  return tiled;
 }
 
 std::vector<std::string> SplitComma(const std::string& s) {
@@ -267,9 +318,28 @@ int RunAccuracy(int argc, const char* const* argv) {
   a.AddOption("seeds", "seeds per terrain (1..N)", "3");
   a.AddOption("sun-seeds", "seeds of the sun-change rows (rich terrain), 0 = none", "3");
   a.AddFlag("no-kidnap", "skip the kidnapped-rover runs");
+  a.AddOption("rover-steps", "rover frames per traverse (0 = the preset's 30)", "0");
+  a.AddOption(
+      "map-source",
+      "oracle (from the ground truth) | mapbuilder (mapbuilder build + tiler build, the CLIs "
+      "in --bin)",
+      "oracle");
+  a.AddOption("bin", "directory of the mapbuilder and tiler executables", "build/bin");
+  a.AddOption("first-seed", "first seed per terrain", "1");
   AddKnobs(&a);
   if (Status s = a.Parse(argc, argv, 2); !s.ok()) return ExitWithError(kProgram, s);
   const std::string work = a.Get("work");
+  auto rover_steps = a.GetInt("rover-steps");
+  auto first_seed = a.GetInt("first-seed");
+  auto kidnap_at = a.GetInt("kidnap-step");
+  auto kidnap_skip = a.GetInt("kidnap-skip");
+  if (!rover_steps.ok() || !first_seed.ok() || !kidnap_at.ok() || !kidnap_skip.ok()) {
+    return ExitWithError(
+        kProgram, Status::InvalidArgument("--rover-steps/--first-seed/--kidnap-* need integers"));
+  }
+  // The accuracy table's kidnap: after step 8 by default (--kidnap-step), skipping --kidnap-skip.
+  const long long kidnap_step = *kidnap_at >= 0 ? *kidnap_at : 8;
+  int runs = 0, wrong_runs = 0, converged_runs = 0, kidnaps = 0, reconverged = 0;
   if (Status s = CreateDirectories(work); !s.ok()) return ExitWithError(kProgram, s);
   auto seeds = a.GetInt("seeds");
   auto sun_seeds = a.GetInt("sun-seeds");
@@ -280,9 +350,14 @@ int RunAccuracy(int argc, const char* const* argv) {
               "in0.5m5d", "median_m", "wrong", "loc", "pnp", "teleport", "conf_dn", "reconv",
               "ms/frame");
   auto row = [&](const std::string& scene, const std::string& eq, bool kidnap) -> Status {
-    HELIMAP_ASSIGN_OR_RETURN(std::string map, EnsureMap(scene, eq));
+    HELIMAP_ASSIGN_OR_RETURN(std::string map, a.Get("map-source") == "mapbuilder"
+                                                  ? EnsureBuiltMap(scene, a.Get("bin"))
+                                                  : EnsureMap(scene, eq));
     HELIMAP_ASSIGN_OR_RETURN(Knobs knobs, KnobsFrom(a, scene));
     HELIMAP_ASSIGN_OR_RETURN(RunFigures f, RunTraverse(scene, map, knobs, -1, 0, false));
+    ++runs;
+    wrong_runs += f.wrong_converged > 0 ? 1 : 0;
+    converged_runs += f.converge_step > 0 ? 1 : 0;
     std::string name = scene.substr(scene.find_last_of('/') + 1);
     char in[32];
     std::snprintf(in, sizeof(in), "%d/%d", f.within, f.after);
@@ -290,7 +365,10 @@ int RunAccuracy(int argc, const char* const* argv) {
                 f.converge_step, in, f.median_err_m, f.wrong_converged, f.localized, f.steps,
                 f.pnp);
     if (kidnap) {
-      HELIMAP_ASSIGN_OR_RETURN(RunFigures k, RunTraverse(scene, map, knobs, 8, 12, false));
+      HELIMAP_ASSIGN_OR_RETURN(RunFigures k,
+                               RunTraverse(scene, map, knobs, kidnap_step, *kidnap_skip, false));
+      ++kidnaps;
+      reconverged += k.reconverge_updates > 0 ? 1 : 0;
       char rc[32];
       std::snprintf(rc, sizeof(rc), "%d/%d", k.reconverge_updates, k.post_kidnap_updates);
       std::printf(" %7.2fm %7s %9s", k.teleport_m, k.confidence_dropped ? "yes" : "no", rc);
@@ -302,8 +380,8 @@ int RunAccuracy(int argc, const char* const* argv) {
     return Status::Ok();
   };
   for (const std::string& terrain : SplitComma(a.Get("terrains"))) {
-    for (int seed = 1; seed <= *seeds; ++seed) {
-      auto scene = EnsureScene(work, terrain, seed, {});
+    for (int seed = static_cast<int>(*first_seed); seed < *first_seed + *seeds; ++seed) {
+      auto scene = EnsureScene(work, terrain, seed, {}, static_cast<int>(*rover_steps));
       if (!scene.ok()) return ExitWithError(kProgram, scene.status());
       if (Status s = row(*scene, "luma", !a.Flag("no-kidnap")); !s.ok())
         return ExitWithError(kProgram, s);
@@ -319,9 +397,14 @@ int RunAccuracy(int argc, const char* const* argv) {
     }
   }
   std::printf(
+      "runs %d: converged %d, with a wrong convergence %d; kidnaps %d: "
+      "re-converged %d\n",
+      runs, converged_runs, wrong_runs, kidnaps, reconverged);
+  std::printf(
       "conv = 1-based update of the first converged belief (-1 never); in0.5m5d = steps after it "
-      "within 0.5 m and 5 deg; wrong = converged steps > 2 m off; kidnap: teleport after step 8 "
-      "skipping 12 frames, conf_dn = confidence halved within 2 updates, reconv = updates until "
+      "within 0.5 m and 5 deg; wrong = converged steps > 2 m off; kidnap: teleport after step "
+      "--kidnap-step (8) skipping --kidnap-skip (12) frames, conf_dn = confidence halved within 2 "
+      "updates, reconv = updates until "
       "converged within 0.5 m/5 deg again / updates available. Sun rows (_sunAZ_EL): rover sun "
       "vs the aerial sun az 135 el 40; eq = equalization of the map and rover features.\n");
   return 0;

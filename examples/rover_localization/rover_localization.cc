@@ -33,8 +33,9 @@ int main(int argc, char** argv) {
     if (!odometry.ok()) return ExitWithError("rover_localization", odometry.status());
     if (!frames.ok()) return ExitWithError("rover_localization", frames.status());
 
-    // Uniform initial belief over the map; defaults tuned on the simulated Mars yard.
-    RoverTracker tracker(&*localizer, *camera, RoverTracker::Options());
+    // Uniform initial belief over the map; the filter's length scales follow the map's extent.
+    RoverTracker tracker(&*localizer, *camera,
+                         RoverTracker::ScaledToMap(localizer->bounds(), RoverTracker::Options()));
     for (size_t k = 0; k < std::min(frames->size(), odometry->size()); ++k) {
       auto image = ReadImage((*frames)[k]);
       if (!image.ok()) return ExitWithError("rover_localization", image.status());

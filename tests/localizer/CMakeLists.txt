@@ -20,4 +20,10 @@ if(TARGET helimap_localizer_io)
       helimap_sim LABELS e2e TIMEOUT 300)
     add_dependencies(localizer_sim_e2e localizer)  # The test runs the CLI too.
   endif()
+  # The real chain through the CLIs (simulate -> mapbuilder -> tiler -> localizer -> evaluate).
+  if(TARGET simulate AND TARGET mapbuilder AND TARGET tiler AND TARGET evaluate)
+    helimap_add_test(localizer real_chain SRCS real_chain_test.cc DEPS helimap_localizer_io
+      nlohmann_json::nlohmann_json LABELS slow e2e TIMEOUT 900)
+    add_dependencies(localizer_real_chain localizer simulate mapbuilder tiler evaluate)
+  endif()
 endif()

@@ -1,0 +1,171 @@
+// The real chain on the simulator, through the command-line tools: `simulate scene` (small, rich,
+// seed 1) -> `mapbuilder build` (features, matching, COLMAP mapper, GPS geo-registration) ->
+// `tiler build` -> `localizer sequence` -> `evaluate --map` (which aligns the map frame to the
+// world through the aerial camera centres). Unlike sim_e2e (an oracle map from the ground truth),
+// the map here has the map builder's landmarks, real tracks and a frame registered to noisy GPS;
+// the tiled variants carry per-tile search descriptors, codecs and prebuilt indices.
+//
+// Labelled "slow": the simulator and the map builder take 2-4 minutes on one loaded core.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "base/file_util.h"
+#include "localizer/io.h"
+#include "localizer/localizer.h"
+#include "localizer/tracker.h"
+
+namespace helimap {
+namespace localizer {
+namespace {
+
+std::string Bin(const std::string& tool) {
+  const char* bin = std::getenv("HELIMAP_BIN_DIR");
+  return std::string(bin != nullptr ? bin : "build/bin") + "/" + tool;
+}
+
+// Runs a command with its output in `log`; returns the exit code.
+int RunTool(const std::string& command, const std::string& log) {
+  const int rc = std::system((command + " >" + log + " 2>&1").c_str());
+  return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+}
+
+class RealChain : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new std::string(::testing::TempDir() + "/localizer_real_chain");
+    if (std::system("colmap help > /dev/null 2>&1") != 0) {
+      skip_ = new std::string("colmap not installed");
+      return;
+    }
+    const std::string& d = *dir_;
+    const std::string log = d + ".log";
+    ASSERT_EQ(RunTool("rm -rf " + d + " && mkdir -p " + d, log), 0);
+    ASSERT_EQ(
+        RunTool(Bin("simulate") + " scene --terrain rich --seed 1 --preset small --no-video " +
+                    "--rover-steps 24 --out " + d + "/scene",
+                log),
+        0)
+        << "see " << log;
+    ASSERT_EQ(RunTool(Bin("mapbuilder") + " build --images " + d + "/scene/aerial/images --out " +
+                          d + "/map.hmap",
+                      log),
+              0)
+        << "see " << log;
+    ASSERT_EQ(RunTool(Bin("tiler") + " build " + d + "/map.hmap --out " + d + "/tiled.hmap", log),
+              0)
+        << "see " << log;
+    // 3 m tiles (a 4x3 grid over the map), product-quantized search rows, one codebook for all
+    // tiles (stored in the first).
+    ASSERT_EQ(RunTool(Bin("tiler") + " build " + d + "/map.hmap --out " + d +
+                          "/tiled_pq.hmap --tile-size 3 --compress pca32-pq16 --shared-codebook",
+                      log),
+              0)
+        << "see " << log;
+    // The same grid with 8-bit PCA rows and a kd-tree blob per tile.
+    ASSERT_EQ(RunTool(Bin("tiler") + " build " + d + "/map.hmap --out " + d +
+                          "/tiled_u8.hmap --tile-size 3 --compress pca32-u8",
+                      log),
+              0)
+        << "see " << log;
+  }
+  static void TearDownTestSuite() {
+    delete dir_;
+    delete skip_;
+  }
+  void SetUp() override {
+    if (skip_ != nullptr) GTEST_SKIP() << *skip_;
+  }
+
+  static Expected<Localizer> Open(const std::string& map) {
+    LocalizerOptions o;
+    HELIMAP_ASSIGN_OR_RETURN(o.mount, ReadMountJson(*dir_ + "/scene/rover/mount.json"));
+    return Localizer::Open(*dir_ + "/" + map, o);
+  }
+
+  static std::string* dir_;
+  static std::string* skip_;
+};
+std::string* RealChain::dir_ = nullptr;
+std::string* RealChain::skip_ = nullptr;
+
+TEST_F(RealChain, SequenceOnTiledMapConvergesAndEvaluates) {
+  const std::string& d = *dir_;
+  const std::string s = d + "/scene";
+  const std::string cmd = Bin("localizer") + " sequence --map " + d + "/tiled.hmap --images " + s +
+                          "/rover/images --odometry " + s + "/rover/odometry.csv --out " + d +
+                          "/track.csv --particles 2000";
+  ASSERT_EQ(RunTool(cmd, d + "/sequence.log"), 0) << cmd;
+  ASSERT_EQ(RunTool(Bin("evaluate") + " --truth " + s + " --estimate " + d + "/track.csv --map " +
+                        d + "/tiled.hmap --json > " + d + "/eval.json 2>" + d + "/eval.err; true",
+                    d + "/eval.log"),
+            0);
+  auto text = ReadFileToString(d + "/eval.json");
+  ASSERT_TRUE(text.ok()) << text.status().ToString();
+  const nlohmann::json j = nlohmann::json::parse(*text, nullptr, /*allow_exceptions=*/false);
+  ASSERT_TRUE(j.is_object()) << *text;
+  ASSERT_TRUE(j["convergence"].is_object()) << *text;
+  const int converge = j["convergence"]["updates_to_converge"].get<int>();
+  EXPECT_GT(converge, 0) << *text;
+  EXPECT_LE(converge, 8) << *text;
+  EXPECT_FALSE(j["convergence"]["converged_to_wrong_place"].get<bool>()) << *text;
+  EXPECT_LT(j["position_error_m"]["median"].get<double>(), 0.2) << *text;
+  EXPECT_GE(j["recall_percent"]["0.5m_5deg"].get<double>(), 75.0) << *text;
+}
+
+TEST_F(RealChain, CompressedTilesAreSearchedWithTheirStoredIndices) {
+  auto frames = ListImages(*dir_ + "/scene/rover/images");
+  auto camera = ReadCameraJson(*dir_ + "/scene/rover/cameras.json");
+  ASSERT_TRUE(frames.ok() && camera.ok());
+  auto image = ReadImage((*frames)[6]);
+  ASSERT_TRUE(image.ok()) << image.status().ToString();
+  for (const std::string map : {"tiled_pq.hmap", "tiled_u8.hmap"}) {
+    SCOPED_TRACE(map);
+    auto loc = Open(map);
+    ASSERT_TRUE(loc.ok()) << loc.status().ToString();
+    auto r = loc->LocalizeImage(*image, *camera, nullptr);
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    EXPECT_GE(r->num_tiles_searched, 4);
+    EXPECT_EQ(r->num_tiles_prebuilt_index, r->num_tiles_searched);
+    EXPECT_EQ(r->num_tiles_compressed, r->num_tiles_searched);
+    EXPECT_TRUE(r->localized) << r->message;
+    ASSERT_TRUE(r->rover_pose.has_value());
+    // A prior disc of 1 m around that pose searches fewer tiles and finds the same place.
+    const PriorRegion prior{r->rover_pose->x_m, r->rover_pose->y_m, 1.0};
+    auto rp = loc->LocalizeImage(*image, *camera, &prior);
+    ASSERT_TRUE(rp.ok()) << rp.status().ToString();
+    EXPECT_LT(rp->num_tiles_searched, r->num_tiles_searched);
+    EXPECT_GE(rp->num_tiles_searched, 1);
+    ASSERT_TRUE(rp->rover_pose.has_value());
+    EXPECT_LT(std::hypot(rp->rover_pose->x_m - r->rover_pose->x_m,
+                         rp->rover_pose->y_m - r->rover_pose->y_m),
+              0.1);
+  }
+}
+
+TEST_F(RealChain, UntiledMapBuilderPackageLocalizes) {
+  auto loc = Open("map.hmap");
+  ASSERT_TRUE(loc.ok()) << loc.status().ToString();
+  auto frames = ListImages(*dir_ + "/scene/rover/images");
+  auto camera = ReadCameraJson(*dir_ + "/scene/rover/cameras.json");
+  ASSERT_TRUE(frames.ok() && camera.ok());
+  int localized = 0, with_pose = 0;
+  for (size_t k = 0; k < frames->size(); k += 4) {
+    auto image = ReadImage((*frames)[k]);
+    ASSERT_TRUE(image.ok());
+    auto r = loc->LocalizeImage(*image, *camera, nullptr);
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    localized += r->localized ? 1 : 0;
+    with_pose += r->rover_pose ? 1 : 0;
+    EXPECT_EQ(r->num_tiles_compressed, 0);
+  }
+  EXPECT_GE(localized, 5);  // Of 6 frames.
+  EXPECT_GE(with_pose, 4);
+}
+
+}  // namespace
+}  // namespace localizer
+}  // namespace helimap
