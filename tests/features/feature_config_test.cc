@@ -232,7 +232,7 @@ TEST(FeatureConfig, BadConfigsAreErrorsNamingTheKey) {
   EXPECT_NE(ErrorOf(c).find(removed), std::string::npos) << removed;
 
   c = GoodConfig();
-  c.SetParameter("config_version", "2");
+  c.SetParameter("config_version", "999");
   EXPECT_NE(ErrorOf(c).find("config_version"), std::string::npos);
 
   c = GoodConfig();
