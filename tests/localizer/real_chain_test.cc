@@ -5,7 +5,8 @@
 // the map here has the map builder's landmarks, real tracks and a frame registered to noisy GPS;
 // the tiled variants carry per-tile search descriptors, codecs and prebuilt indices.
 //
-// Labelled "slow": the simulator and the map builder take 2-4 minutes on one loaded core.
+// About 21 s on an idle machine (the simulator and the map builder dominate; minutes when the
+// machine is loaded), so it runs with the other tests (label "e2e").
 #include <gtest/gtest.h>
 
 #include <cmath>
