@@ -1288,9 +1288,10 @@ Expected<std::vector<std::vector<Neighbor>>> Matcher::KnnSearch(const cv::Mat& q
   return impl_->Knn(queries, k);
 }
 
-Expected<std::vector<cv::DMatch>> Matcher::Match(const cv::Mat& queries, MatchStats* stats) const {
-  const MatcherOptions& o = impl_->options;
-  HELIMAP_ASSIGN_OR_RETURN(auto knn, KnnSearch(queries, o.ratio_test ? 2 : 1));
+std::vector<cv::DMatch> FilterNeighbors(const std::vector<std::vector<Neighbor>>& knn,
+                                        const MatcherOptions& o,
+                                        const std::function<bool(size_t)>& passes_ratio,
+                                        MatchStats* stats) {
   MatchStats s;
   s.num_queries = static_cast<int>(knn.size());
   float min_distance = std::numeric_limits<float>::infinity();
@@ -1306,10 +1307,7 @@ Expected<std::vector<cv::DMatch>> Matcher::Match(const cv::Mat& queries, MatchSt
   for (size_t q = 0; q < knn.size(); ++q) {
     const auto& n = knn[q];
     if (n.empty()) continue;
-    if (o.ratio_test && n.size() >= 2 &&
-        !(static_cast<double>(n[0].distance) < o.ratio * static_cast<double>(n[1].distance))) {
-      continue;
-    }
+    if (o.ratio_test && n.size() >= 2 && !passes_ratio(q)) continue;
     ++s.num_after_ratio;
     if (o.min_distance_factor > 0.0 && !(static_cast<double>(n[0].distance) <= threshold)) {
       continue;
@@ -1317,6 +1315,22 @@ Expected<std::vector<cv::DMatch>> Matcher::Match(const cv::Mat& queries, MatchSt
     ++s.num_after_min_distance;
     matches.emplace_back(static_cast<int>(q), n[0].train_index, n[0].distance);
   }
+  s.num_after_cross_check = static_cast<int>(matches.size());
+  if (stats != nullptr) *stats = s;
+  return matches;
+}
+
+Expected<std::vector<cv::DMatch>> Matcher::Match(const cv::Mat& queries, MatchStats* stats) const {
+  const MatcherOptions& o = impl_->options;
+  HELIMAP_ASSIGN_OR_RETURN(auto knn, KnnSearch(queries, o.ratio_test ? 2 : 1));
+  MatchStats s;
+  std::vector<cv::DMatch> matches = FilterNeighbors(
+      knn, o,
+      [&](size_t q) {
+        return static_cast<double>(knn[q][0].distance) <
+               o.ratio * static_cast<double>(knn[q][1].distance);
+      },
+      &s);
   if (o.cross_check && !matches.empty()) {
     // Nearest query of every matched train row, with an index over the queries.
     MatcherOptions reverse_options = o;

@@ -35,6 +35,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <opencv2/core.hpp>
 #include <vector>
@@ -92,6 +93,16 @@ struct MatchStats {
   int num_after_cross_check = 0;   // ... that passed the cross check (or all if off): the output.
   float min_distance = 0.0f;       // Smallest nearest-neighbour distance (0 if none).
 };
+
+// The ratio-test and "distance <= max(k * min distance, floor)" filters of Match(), shared by
+// every search backend (Matcher, PqSearcher). `knn[q]` holds query q's neighbours, nearest first.
+// `passes_ratio(q)` decides the ratio test of query q; it is called only when options.ratio_test
+// is on and the query has two neighbours. Returns one match per surviving query, in query order,
+// and fills `stats` up to num_after_min_distance (num_after_cross_check = the output's size).
+std::vector<cv::DMatch> FilterNeighbors(const std::vector<std::vector<Neighbor>>& knn,
+                                        const MatcherOptions& options,
+                                        const std::function<bool(size_t)>& passes_ratio,
+                                        MatchStats* stats);
 
 // A nearest-neighbour index over a fixed train descriptor set, with match filtering.
 // Immutable after construction; copies share the index. Thread-safe: all const methods may be

@@ -123,31 +123,12 @@ Expected<std::vector<cv::DMatch>> PqSearcher::Match(const cv::Mat& queries, cons
     }
   }
   MatchStats s;
-  s.num_queries = static_cast<int>(knn.size());
-  float min_distance = std::numeric_limits<float>::infinity();
-  for (const auto& n : knn) {
-    if (n.empty()) continue;
-    ++s.num_with_neighbor;
-    min_distance = std::min(min_distance, n[0].distance);
-  }
-  s.min_distance = s.num_with_neighbor > 0 ? min_distance : 0.0f;
-  const double threshold =
-      std::max(o.min_distance_factor * static_cast<double>(s.min_distance), o.min_distance_floor);
-  std::vector<cv::DMatch> matches;
-  for (size_t q = 0; q < knn.size(); ++q) {
-    const auto& n = knn[q];
-    if (n.empty()) continue;
-    if (o.ratio_test && n.size() >= 2 &&
-        !PassesRatioTest(recon[q][0].distance, recon[q][1].distance, o.ratio)) {
-      continue;
-    }
-    ++s.num_after_ratio;
-    if (o.min_distance_factor > 0.0 && !(static_cast<double>(n[0].distance) <= threshold)) {
-      continue;
-    }
-    ++s.num_after_min_distance;
-    matches.emplace_back(static_cast<int>(q), n[0].train_index, n[0].distance);
-  }
+  std::vector<cv::DMatch> matches = FilterNeighbors(
+      knn, o,
+      [&](size_t q) {
+        return PassesRatioTest(recon[q][0].distance, recon[q][1].distance, o.ratio);
+      },
+      &s);
   if (o.cross_check && !matches.empty()) {
     // The nearest query of each matched code, by the same distance (the per-query residual term
     // matters here; the database terms are common to all queries).
