@@ -21,6 +21,7 @@ packages=(
   libgeotiff-dev libtiff-dev  # GeoTIFF orthomosaics (7 packages; GDAL would pull 70)
   clang libclang-rt-14-dev  # libFuzzer and sanitizer runtimes for the fuzz targets
   clang-format clang-tidy
+  python3 python3-numpy     # by-hand benchmark scripts (bench/mapbuilder/gps_residuals.py)
 )
 
 missing=()
