@@ -1,6 +1,7 @@
 helimap_add_test(featuredb package_io SRCS package_io_test.cc DEPS helimap_featuredb TIMEOUT 120)
 helimap_add_test(featuredb corruption SRCS corruption_test.cc DEPS helimap_featuredb TIMEOUT 300)
 helimap_add_test(featuredb atomic_write SRCS atomic_write_test.cc DEPS helimap_featuredb TIMEOUT 120)
+helimap_add_test(featuredb geodesy SRCS geodesy_test.cc DEPS helimap_featuredb TIMEOUT 60)
 if(TARGET featuredb)
   helimap_add_test(featuredb cli SRCS cli_test.cc DEPS helimap_featuredb_export TIMEOUT 120)
 endif()
