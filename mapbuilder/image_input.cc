@@ -281,7 +281,9 @@ Expected<ImageScanResult> ScanImageFolder(const std::string& dir, const ImageSca
   }
   ImageScanResult result;
   for (const auto& f : files) {
-    const std::string name = fs::relative(f, dir).generic_string();
+    // Lexical, not fs::relative(): a folder of symlinks (e.g. a subset of a survey) keeps the
+    // links' names instead of paths to their targets.
+    const std::string name = f.lexically_relative(fs::path(dir)).generic_string();
     auto rec = ProbeImage(f.string(), name);
     if (!rec.ok()) {
       HLOG(WARNING) << name << ": skipped: " << rec.status().message();

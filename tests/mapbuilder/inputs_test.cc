@@ -151,6 +151,21 @@ TEST(ImageInput, ScanSkipsBadFilesAndDecodes16Bit) {
   fs::remove_all(dir);
 }
 
+TEST(ImageInput, SymlinkedSubsetKeepsTheLinksNames) {
+  // A map from a subset of a survey: a folder of symlinks into the full image folder. The image
+  // names (what packages and COLMAP store) must be the links' names, not paths to the targets.
+  const std::string all = TempDir("links_all");
+  const std::string subset = TempDir("links_subset");
+  WriteJpegWithExif(all + "/IMG_0001.jpg", 320, 240, true);
+  WriteJpegWithExif(all + "/IMG_0002.jpg", 320, 240, true);
+  fs::create_symlink(all + "/IMG_0002.jpg", subset + "/IMG_0002.jpg");
+  auto scan = ScanImageFolder(subset, ImageScanOptions());
+  ASSERT_TRUE(scan.ok()) << scan.status().ToString();
+  ASSERT_EQ(scan->images.size(), 1u);
+  EXPECT_EQ(scan->images[0].name, "IMG_0002.jpg");
+  fs::remove_all(all);
+  fs::remove_all(subset);
+}
 TEST(ImageInput, CamerasJsonAndScaling) {
   const std::string dir = TempDir("camjson");
   ASSERT_TRUE(WriteFileAtomically(dir + "/cameras.json",
