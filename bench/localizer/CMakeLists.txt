@@ -9,3 +9,11 @@ add_executable(bench_localizer localizer_bench.cc)
 target_link_libraries(bench_localizer PRIVATE helimap_localizer_oracle helimap_sim helimap_base)
 set_target_properties(bench_localizer PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
 target_compile_options(bench_localizer PRIVATE ${HELIMAP_WARNINGS})
+
+# Real imagery: caliterra frames held out of a map (bench/localizer/caliterra_heldout.sh).
+add_executable(bench_caliterra_heldout caliterra_heldout.cc)
+target_link_libraries(bench_caliterra_heldout PRIVATE helimap_localizer helimap_featuredb helimap_base
+                      opencv_imgcodecs)
+set_target_properties(bench_caliterra_heldout PROPERTIES RUNTIME_OUTPUT_DIRECTORY
+                      ${PROJECT_BINARY_DIR}/bench)
+target_compile_options(bench_caliterra_heldout PRIVATE ${HELIMAP_WARNINGS})
