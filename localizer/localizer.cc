@@ -6,12 +6,14 @@
 #include <cstring>
 #include <map>
 #include <mutex>
+#include <opencv2/imgproc.hpp>
 
 #include "base/logging.h"
 #include "featuredb/package_reader.h"
 #include "features/descriptor_codec.h"
 #include "features/feature_config.h"
 #include "features/feature_extractor.h"
+#include "features/image_preprocessing.h"
 #include "features/pq_search.h"
 
 namespace helimap {
@@ -45,12 +47,52 @@ bool RayToGround(const CameraIntrinsics& camera, const RigidTransform& cam_from_
 
 }  // namespace
 
+Status QueryOptions::Check() const {
+  if (!(local_contrast_sigma_px > 0.0)) {
+    return Status::InvalidArgument("QueryOptions.local_contrast_sigma_px must be > 0");
+  }
+  if (!(hessian_threshold >= 0.0)) {
+    return Status::InvalidArgument("QueryOptions.hessian_threshold must be >= 0 (0 = package's)");
+  }
+  if (max_features < -1) {
+    return Status::InvalidArgument("QueryOptions.max_features must be >= -1 (-1 = package's)");
+  }
+  return Status::Ok();
+}
+
+// The query after QueryOptions::contrast (8-bit grey or as given for kNone).
+static Expected<cv::Mat> ApplyQueryContrast(const cv::Mat& image, const QueryOptions& o) {
+  if (o.contrast == QueryContrast::kNone) return image;
+  HELIMAP_ASSIGN_OR_RETURN(cv::Mat grey, features::ToGray8(image));
+  if (o.contrast == QueryContrast::kClahe) {
+    return features::EqualizeImage(grey, features::Equalization::kClahe);
+  }
+  cv::Mat out;
+  cv::Mat f, mean, d, var;
+  grey.convertTo(f, CV_32F);
+  cv::GaussianBlur(f, mean, cv::Size(0, 0), o.local_contrast_sigma_px);
+  d = f - mean;
+  cv::GaussianBlur(d.mul(d), var, cv::Size(0, 0), o.local_contrast_sigma_px);
+  cv::sqrt(var + 4.0, var);  // eps: 2 grey levels, so flat areas stay flat.
+  cv::Mat z = d / var;
+  z.convertTo(out, CV_8U, 40.0, 128.0);
+  // The bird's-eye warp's empty border stays empty (no texture edge against it).
+  out.setTo(0, grey == 0);
+  return out;
+}
+
 Status LocalizerOptions::Check() const {
   HELIMAP_RETURN_IF_ERROR(matcher.Check());
+  HELIMAP_RETURN_IF_ERROR(query.Check());
   HELIMAP_RETURN_IF_ERROR(similarity.Check());
   HELIMAP_RETURN_IF_ERROR(pnp.Check());
   HELIMAP_RETURN_IF_ERROR(mount.Check());
   if (birds_eye && !birds_eye_auto) HELIMAP_RETURN_IF_ERROR(birds_eye_options.Check());
+  if (matcher.cross_check) {
+    return Status::InvalidArgument(
+        "LocalizerOptions.matcher.cross_check is not supported: the localizer's ratio test runs "
+        "across tiles, on merged neighbour lists");
+  }
   if (max_candidates < 1) return Status::InvalidArgument("LocalizerOptions.max_candidates >= 1");
   if (!(heading_baseline_m > 0.0)) {
     return Status::InvalidArgument("LocalizerOptions.heading_baseline_m must be > 0");
@@ -104,7 +146,64 @@ struct TileSearch {
   std::optional<features::Matcher> matcher;        // L2 / Hamming search.
   std::optional<features::PqSearcher> pq;          // ADC search over PQ codes.
   bool used_prebuilt_index = false;
+  // Factor taking this tile's search distances to the units of the codec's projected values (the
+  // u8 quantization step; 1 otherwise), so that distances from tiles with different codebooks
+  // are compared on one scale by the cross-tile ratio test.
+  float distance_scale = 1.0f;
+  // PQ tiles: the codec's mean squared quantization error, for the distortion-corrected ratio test
+  // of features/pq_search.h (0: no correction).
+  float pq_distortion_sq = 0.0f;
 };
+
+// One candidate landmark of a query, from one tile's k-NN search, with its distance in common
+// units and the two corrected estimates the ratio test compares (equal to `distance` except for
+// PQ tiles; features/pq_search.h).
+struct TileCandidate {
+  uint32_t landmark = 0;
+  float distance = 0.0f;
+  float as_match = 0.0f;  // Corrected distance under "this is the match".
+  float as_other = 0.0f;  // Corrected distance under "this is not the match".
+  bool corrected = false;
+};
+
+namespace {
+
+// Merges per-tile candidates and applies the ratio test across tiles (see LocalizeImage()).
+std::vector<cv::DMatch> MergeAndFilter(std::vector<std::vector<TileCandidate>>* candidates,
+                                       const features::MatcherOptions& options) {
+  // Per query: nearest first (ties by landmark index, so the result does not depend on the tile
+  // order), each landmark once, the two nearest kept.
+  std::vector<std::vector<features::Neighbor>> knn(candidates->size());
+  for (size_t q = 0; q < candidates->size(); ++q) {
+    std::vector<TileCandidate>& c = (*candidates)[q];
+    std::sort(c.begin(), c.end(), [](const TileCandidate& a, const TileCandidate& b) {
+      return a.distance != b.distance ? a.distance < b.distance : a.landmark < b.landmark;
+    });
+    size_t kept = 0;
+    for (size_t i = 0; i < c.size() && kept < 2; ++i) {
+      bool seen = false;
+      for (size_t j = 0; j < kept; ++j) seen = seen || c[j].landmark == c[i].landmark;
+      if (seen) continue;
+      c[kept++] = c[i];
+    }
+    c.resize(kept);
+    for (const TileCandidate& t : c) {
+      knn[q].push_back({static_cast<int>(t.landmark), t.distance});
+    }
+  }
+  return features::FilterNeighbors(
+      knn, options,
+      [&](size_t q) {
+        const TileCandidate& a = (*candidates)[q][0];
+        const TileCandidate& b = (*candidates)[q][1];
+        // As PqSearcher::PassesRatioTest: with the PQ correction a tie is ambiguous.
+        if ((a.corrected || b.corrected) && !(a.distance < b.distance)) return false;
+        return static_cast<double>(a.as_match) < options.ratio * static_cast<double>(b.as_other);
+      },
+      nullptr);
+}
+
+}  // namespace
 
 struct Localizer::Impl {
   LocalizerOptions options;
@@ -163,8 +262,19 @@ struct Localizer::Impl {
                                  features::PqSearcher::Create(codec, view.search_descriptors.data(),
                                                               view.search_descriptors.size()));
         ts->pq = std::move(pq);
+        ts->pq_distortion_sq = codec.pq_mean_distortion_sq();
         ts->codec = std::move(codec);
         return Status::Ok();
+      }
+      if (codec.quantized()) {
+        // The u8 step: one code unit in every dimension (docs: y = round((x - offset) / step)).
+        cv::Mat unit = cv::Mat::zeros(2, codec.output_dim(), CV_8U);
+        unit.at<uint8_t>(1, 0) = 1;
+        HELIMAP_ASSIGN_OR_RETURN(cv::Mat decoded, codec.Decode(unit));
+        ts->distance_scale = decoded.at<float>(1, 0) - decoded.at<float>(0, 0);
+        if (!(ts->distance_scale > 0.0f) || !std::isfinite(ts->distance_scale)) {
+          return Status::Corruption("codec " + encoding + " has a non-positive quantization step");
+        }
       }
       type =
           codec.quantized() ? features::DescriptorType::kUint8 : features::DescriptorType::kFloat32;
@@ -245,14 +355,43 @@ struct Localizer::Impl {
                               " needs a codebook, and no tile of the package has one");
   }
 
-  // Matches the query descriptors against one prepared tile, encoding them with its codec.
-  Expected<std::vector<cv::DMatch>> MatchTile(const TileSearch& ts, const cv::Mat& query) const {
-    if (!ts.codec) return ts.matcher->Match(query);
-    cv::Mat q = query;
-    if (q.type() != CV_32F) q.convertTo(q, CV_32F);
-    if (ts.pq) return ts.pq->Match(q, options.matcher);
-    HELIMAP_ASSIGN_OR_RETURN(cv::Mat encoded, ts.codec->Encode(q));
-    return ts.matcher->Match(encoded);
+  // The k nearest landmarks of every query row in one prepared tile (encoding the queries with
+  // the tile's codec), appended to `out[q]` as package landmark indices with common-unit
+  // distances.
+  Status SearchTile(const TileSearch& ts, const cv::Mat& query, int k,
+                    std::vector<std::vector<TileCandidate>>* out) const {
+    std::vector<std::vector<features::Neighbor>> knn;
+    if (!ts.codec) {
+      HELIMAP_ASSIGN_OR_RETURN(knn, ts.matcher->KnnSearch(query, k));
+    } else {
+      cv::Mat q = query;
+      if (q.type() != CV_32F) q.convertTo(q, CV_32F);
+      if (ts.pq) {
+        HELIMAP_ASSIGN_OR_RETURN(knn, ts.pq->KnnSearch(q, k));
+      } else {
+        HELIMAP_ASSIGN_OR_RETURN(cv::Mat encoded, ts.codec->Encode(q));
+        HELIMAP_ASSIGN_OR_RETURN(knn, ts.matcher->KnnSearch(encoded, k));
+      }
+    }
+    const double xi = ts.pq_distortion_sq;
+    for (size_t q = 0; q < knn.size() && q < out->size(); ++q) {
+      for (const features::Neighbor& n : knn[q]) {
+        if (n.train_index < 0 || static_cast<size_t>(n.train_index) >= ts.landmark_indices.size())
+          continue;
+        TileCandidate c;
+        c.landmark = ts.landmark_indices[n.train_index];
+        c.distance = n.distance * ts.distance_scale;
+        c.as_match = c.as_other = c.distance;
+        if (xi > 0.0) {
+          const double d2 = static_cast<double>(c.distance) * c.distance;
+          c.as_match = static_cast<float>(std::sqrt(std::max(d2 - xi, 0.0)));
+          c.as_other = static_cast<float>(std::sqrt(d2 + xi));
+          c.corrected = true;
+        }
+        (*out)[q].push_back(c);
+      }
+    }
+    return Status::Ok();
   }
 
   double GroundZ(double x, double y) const {
@@ -285,7 +424,15 @@ Expected<Localizer> Localizer::Open(const std::string& package_path,
   impl->extractor_options = *eo;
   impl->descriptor_type =
       features::FromPackageDescriptorType(reader.feature_config().descriptor_type);
-  impl->extractor = std::make_unique<features::FeatureExtractor>(impl->extractor_options);
+  // The query's detector: the package's configuration with the rover-side overrides (the
+  // descriptor is untouched, so query and map descriptors stay comparable).
+  features::FeatureExtractor::Options query_eo = impl->extractor_options;
+  if (options.query.hessian_threshold > 0.0) {
+    query_eo.surf.hessian_threshold = options.query.hessian_threshold;
+  }
+  if (options.query.max_features >= 0) query_eo.max_features = options.query.max_features;
+  HELIMAP_RETURN_IF_ERROR(query_eo.Check());
+  impl->extractor = std::make_unique<features::FeatureExtractor>(query_eo);
   std::map<uint32_t, CameraIntrinsics> cameras;
   for (const featuredb::Camera& c : reader.cameras()) {
     auto ci =
@@ -409,6 +556,7 @@ Expected<LocalizationResult> Localizer::LocalizeImage(const cv::Mat& image,
     bev = v;
   }
   auto t0 = std::chrono::steady_clock::now();
+  HELIMAP_ASSIGN_OR_RETURN(query, ApplyQueryContrast(query, o.query));
   HELIMAP_ASSIGN_OR_RETURN(features::ImageFeatures qf, m.extractor->Extract(query));
   result.timings.extract_ms = MsSince(t0);
   result.num_query_features = static_cast<int>(qf.keypoints.size());
@@ -418,10 +566,15 @@ Expected<LocalizationResult> Localizer::LocalizeImage(const cv::Mat& image,
     return result;
   }
 
-  // Steps 1 and 3: tiles, nearest neighbours, ratio test; per query keep the closest landmark.
+  // Steps 1 and 3: tiles, nearest neighbours, ratio test. Each tile gives its k = 2 nearest
+  // landmarks per query; the lists are merged over all searched tiles (a landmark in several
+  // overlapping tiles counts once) and the ratio test compares the two nearest distinct landmarks
+  // of the whole search, so a query whose best and second-best landmarks sit in different tiles
+  // is as ambiguous as when they share one.
   t0 = std::chrono::steady_clock::now();
   const featuredb::TileGrid& grid = m.reader.tile_grid();
-  std::vector<std::pair<float, uint32_t>> best(qf.keypoints.size(), {INFINITY, 0});
+  const int k_per_tile = o.matcher.ratio_test ? 2 : 1;
+  std::vector<std::vector<TileCandidate>> cands(qf.keypoints.size());
   {
     std::lock_guard<std::mutex> lock(m.mutex);
     for (size_t t = 0; t < m.tiles.size(); ++t) {
@@ -440,13 +593,12 @@ Expected<LocalizationResult> Localizer::LocalizeImage(const cv::Mat& image,
       ++result.num_tiles_searched;
       if (ts.used_prebuilt_index || ts.pq) ++result.num_tiles_prebuilt_index;
       if (ts.codec) ++result.num_tiles_compressed;
-      HELIMAP_ASSIGN_OR_RETURN(std::vector<cv::DMatch> matches, m.MatchTile(ts, qf.descriptors));
-      for (const cv::DMatch& d : matches) {
-        if (d.distance < best[d.queryIdx].first) {
-          best[d.queryIdx] = {d.distance, ts.landmark_indices[d.trainIdx]};
-        }
-      }
+      HELIMAP_RETURN_IF_ERROR(m.SearchTile(ts, qf.descriptors, k_per_tile, &cands));
     }
+  }
+  std::vector<std::pair<float, uint32_t>> best(qf.keypoints.size(), {INFINITY, 0});
+  for (const cv::DMatch& d : MergeAndFilter(&cands, o.matcher)) {
+    best[d.queryIdx] = {d.distance, static_cast<uint32_t>(d.trainIdx)};
   }
   // Step 4: expand matched landmarks to their observations in map images.
   std::vector<Correspondence> corr;

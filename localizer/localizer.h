@@ -6,7 +6,9 @@
 //   2. extract features with the configuration stored in the package (optionally on a bird's-eye
 //      warp of the oblique rover view, geometry.h);
 //   3. nearest neighbours among the tiles' landmark descriptors (prebuilt index blobs when the
-//      package has them, else an index built on first use) with Lowe's ratio test;
+//      package has them, else an index built on first use): the 2 nearest per tile, merged over
+//      all searched tiles (a landmark in several overlapping tiles once), then Lowe's ratio test
+//      on the two nearest distinct landmarks of the whole search;
 //   4. expand each matched landmark to its observations (track: map image, keypoint) and group the
 //      correspondences by map image;
 //   5-7. per map image RANSAC, weak-match rejection, average Hausdorff score, p(z | x_i)
@@ -32,8 +34,33 @@
 namespace helimap {
 namespace localizer {
 
+// An extra contrast step the rover may apply to its query (after the bird's-eye warp, before the
+// package's own equalization and detection). The map is fixed; these only change which query
+// points are detected and how the image looks to the descriptor, never the descriptor itself.
+enum class QueryContrast {
+  kNone,   // The query as the package's feature configuration processes it.
+  kClahe,  // CLAHE (features::ClaheParams defaults) on the query.
+  // Local contrast normalization: (I - G*I) / sqrt(G*(I - G*I)^2 + eps) with a Gaussian G of
+  // QueryOptions::local_contrast_sigma_px, rescaled to 128 +- 40 per unit: removes the smooth
+  // shading that a change of sun direction puts on the ground.
+  kLocalContrast,
+};
+
+// Rover-side settings of the query's feature detection (the package's configuration otherwise).
+struct QueryOptions {
+  QueryContrast contrast = QueryContrast::kNone;  // Extra contrast step on the query.
+  double local_contrast_sigma_px = 6.0;  // kLocalContrast: Gaussian sigma, query pixels (> 0).
+  // SURF Hessian threshold for the query (SURF packages only); 0 = the package's. A lower one finds
+  // more query points under a changed illumination; the descriptors stay comparable.
+  double hessian_threshold = 0.0;
+  int max_features = -1;  // Strongest query points kept; -1 = the package's, 0 = all.
+  Status Check() const;
+};
+
 struct LocalizerOptions {
-  features::MatcherOptions matcher;           // Search and ratio test (ratio 0.8 by default).
+  features::MatcherOptions matcher;  // Search and ratio test (ratio 0.8 by default); the ratio
+                                     // test runs across all searched tiles; no cross check.
+  QueryOptions query;                // Rover-side query detection (defaults: the package's).
   ImageSimilarityScorer::Options similarity;  // Per-image RANSAC and weak-match rejection.
   PnpOptions pnp;                             // Metric pose.
   bool estimate_pose = true;                  // Run PnP (step 8).
@@ -143,7 +170,10 @@ struct ObservationModelOptions {
   double pnp_min_sigma_rad = 0.03;  // ... and radians.
   // Heading kernel of a candidate term, exp((cos(d) - 1) / sigma^2) with d the difference between
   // the particle's heading and the candidate's observed heading; 0 ignores candidates' headings.
-  double heading_sigma_rad = 0.35;
+  // Also the heading spread of candidate hypotheses. A candidate's heading is good to 0.5 deg
+  // (median) / 3 deg (p95) on the simulated yard (bench_localizer heading); 0.35 rad (20 deg)
+  // left the heading without PnP to odometry and particle luck, 3-8 deg off for ten updates.
+  double heading_sigma_rad = 0.1;
   int max_candidate_hypotheses = 3;  // Best candidates offered as pose hypotheses (0 = none).
   double candidate_hypothesis_weight = 0.2;  // Their weight relative to a PnP hypothesis (1), > 0.
   Status Check() const;

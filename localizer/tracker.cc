@@ -58,6 +58,7 @@ Expected<TrackStep> RoverTracker::Step(const OdometryIncrement* odometry, const 
   }
   out.localized = r.localized;
   out.num_candidates = static_cast<int>(r.candidates.size());
+  out.num_query_features = r.num_query_features;
   out.num_matches = r.num_matches;
   out.timings = r.timings;
   if (r.pnp) out.pnp_inliers = r.pnp->num_inliers;

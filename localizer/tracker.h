@@ -29,6 +29,7 @@ struct TrackStep {
   bool updated = false;               // The filter was updated with the image's observation.
   bool localized = false;             // The image matched at least one map image strongly.
   int num_candidates = 0;             // Strong map images.
+  int num_query_features = 0;         // Features detected in the query.
   int num_matches = 0;                // Query -> landmark matches.
   int pnp_inliers = 0;                // 0 when there was no PnP pose.
   int num_tiles_searched = 0;         // Tiles searched for this frame (both queries, if repeated).

@@ -37,7 +37,7 @@ constexpr double kPi = 3.14159265358979323846;
 void AddKnobs(ArgParser* a) {
   a->AddFlag("perspective", "match rover frames as they are (no bird's-eye warp)");
   a->AddOption("sigma", "observation kernel between look points, metres", "0.5");
-  a->AddOption("heading-sigma", "heading kernel of candidate terms, radians (0 = off)", "0.35");
+  a->AddOption("heading-sigma", "heading kernel of candidate terms, radians (0 = off)", "0.1");
   a->AddOption("min-inliers", "weak-match threshold (inliers per map image)", "20");
   a->AddFlag("no-pnp", "no PnP pose term / hypothesis");
   a->AddFlag("no-hypotheses", "no sensor-resetting hypotheses");
@@ -45,6 +45,12 @@ void AddKnobs(ArgParser* a) {
   a->AddOption("filter-seed", "filter seed", "1");
   a->AddOption("kidnap-step", "teleport at this step: skip --kidnap-skip frames unannounced", "-1");
   a->AddOption("kidnap-skip", "frames skipped by the teleport", "12");
+  a->AddOption("query-contrast", "extra contrast step on the query: none|clahe|lcn", "none");
+  a->AddOption("query-hessian", "SURF Hessian threshold of the query (0 = the package's)", "0");
+  a->AddOption("query-max-features", "query feature cap (-1 = the package's, 0 = all)", "-1");
+  a->AddOption("max-candidates", "strong map images reported", "20");
+  a->AddOption("ransac-px", "per-image RANSAC threshold, query pixels", "6");
+  a->AddOption("ratio", "ratio-test threshold", "0.8");
 }
 
 struct Knobs {
@@ -61,6 +67,21 @@ Expected<Knobs> KnobsFrom(const ArgParser& a, const std::string& scene) {
   HELIMAP_ASSIGN_OR_RETURN(long long mi, a.GetInt("min-inliers"));
   k.loc.similarity.min_inliers = static_cast<int>(mi);
   k.loc.estimate_pose = !a.Flag("no-pnp");
+  const std::string qc = a.Get("query-contrast");
+  if (qc == "clahe") {
+    k.loc.query.contrast = QueryContrast::kClahe;
+  } else if (qc == "lcn") {
+    k.loc.query.contrast = QueryContrast::kLocalContrast;
+  } else if (qc != "none") {
+    return Status::InvalidArgument("--query-contrast: none, clahe or lcn, not '" + qc + "'");
+  }
+  HELIMAP_ASSIGN_OR_RETURN(k.loc.query.hessian_threshold, a.GetDouble("query-hessian"));
+  HELIMAP_ASSIGN_OR_RETURN(long long qmf, a.GetInt("query-max-features"));
+  k.loc.query.max_features = static_cast<int>(qmf);
+  HELIMAP_ASSIGN_OR_RETURN(long long mc, a.GetInt("max-candidates"));
+  k.loc.max_candidates = static_cast<int>(mc);
+  HELIMAP_ASSIGN_OR_RETURN(k.loc.similarity.ransac_threshold_px, a.GetDouble("ransac-px"));
+  HELIMAP_ASSIGN_OR_RETURN(k.loc.matcher.ratio, a.GetDouble("ratio"));
   k.track.use_hypotheses = !a.Flag("no-hypotheses");
   HELIMAP_ASSIGN_OR_RETURN(long long np, a.GetInt("particles"));
   HELIMAP_ASSIGN_OR_RETURN(long long fs, a.GetInt("filter-seed"));
@@ -82,6 +103,7 @@ struct RunFigures {
   int localized = 0, pnp = 0;  // Frames with a strong candidate / a PnP pose.
   double median_err_m = NAN;   // Over steps after convergence.
   double ms_per_frame = 0, extract_ms = 0;
+  double query_features = 0;        // Mean features per query.
   int reconverge_updates = -1;      // After the kidnap step: updates until converged near truth.
   bool confidence_dropped = false;  // Confidence fell below half within 2 updates of the kidnap.
   double teleport_m = 0;            // Distance of the teleport.
@@ -161,6 +183,7 @@ Expected<RunFigures> RunTraverse(const std::string& scene, const std::string& ma
     f.pnp += st.pnp_pose ? 1 : 0;
     f.ms_per_frame += st.timings.total_ms;
     f.extract_ms += st.timings.extract_ms;
+    f.query_features += st.num_query_features;
     if (kidnap_step >= 0 && static_cast<long long>(s) == kidnap_step - 1)
       conf_before = b.confidence;
     if (after_kidnap) {
@@ -192,6 +215,7 @@ Expected<RunFigures> RunTraverse(const std::string& scene, const std::string& ma
   }
   f.ms_per_frame /= std::max(1, f.steps);
   f.extract_ms /= std::max(1, f.steps);
+  f.query_features /= std::max(1, f.steps);
   return f;
 }
 
@@ -270,14 +294,38 @@ Expected<std::string> EnsureScene(const std::string& work, const std::string& te
   return dir;
 }
 
-// eq: "luma" (the default global luma equalization), "none" or "clahe".
-Expected<std::string> EnsureMap(const std::string& scene, const std::string& eq) {
-  const std::string path = scene + (eq == "luma" ? "/oracle.hmap" : "/oracle_" + eq + ".hmap");
-  if (PathExists(path)) return path;
+// eq: "luma" (the default global luma equalization), "none" or "clahe". `hessian` > 0 and
+// `max_features` >= 0 replace the map builder's defaults (1000, 6000); the package carries them to
+// the rover. `keypoints_per_image`, when not null, receives the map's mean features per still
+// (only when the map is built here; else left alone).
+Expected<std::string> EnsureMap(const std::string& scene, const std::string& eq,
+                                double hessian = 0.0, int max_features = -1,
+                                double* keypoints_per_image = nullptr) {
+  std::string path = scene + (eq == "luma" ? "/oracle" : "/oracle_" + eq);
+  if (hessian > 0.0) path += "_h" + std::to_string(static_cast<int>(hessian));
+  if (max_features >= 0) path += "_n" + std::to_string(max_features);
+  path += ".hmap";
   testing::OracleMapOptions o;
   if (eq == "none") o.features.equalization = features::Equalization::kNone;
   if (eq == "clahe") o.features.equalization = features::Equalization::kClahe;
-  HELIMAP_RETURN_IF_ERROR(testing::BuildOracleMap(scene, path, o).status());
+  if (hessian > 0.0) o.features.surf.hessian_threshold = hessian;
+  if (max_features >= 0) o.features.max_features = max_features;
+  if (PathExists(path)) {
+    if (keypoints_per_image != nullptr) {
+      HELIMAP_ASSIGN_OR_RETURN(featuredb::PackageReader r, featuredb::PackageReader::Open(path));
+      size_t kp = 0;
+      for (size_t i = 0; i < r.num_images(); ++i) {
+        HELIMAP_ASSIGN_OR_RETURN(featuredb::ImageView v, r.Image(i));
+        kp += v.keypoints.size();
+      }
+      *keypoints_per_image = static_cast<double>(kp) / std::max<size_t>(1, r.num_images());
+    }
+    return path;
+  }
+  HELIMAP_ASSIGN_OR_RETURN(testing::OracleMapSummary m, testing::BuildOracleMap(scene, path, o));
+  if (keypoints_per_image != nullptr) {
+    *keypoints_per_image = static_cast<double>(m.keypoints) / std::max(1, m.images);
+  }
   return path;
 }
 
@@ -410,6 +458,163 @@ int RunAccuracy(int argc, const char* const* argv) {
   return 0;
 }
 
+// Heading of the per-candidate 2-D transforms against the truth, frame by frame (no filter):
+// the signed error of every strong candidate's observed heading and of its look point, so that a
+// systematic bias (a convention error in the warp, the mount or the map images) shows as a mean
+// far from 0.
+int RunHeading(int argc, const char* const* argv) {
+  ArgParser a("bench_localizer heading",
+              "Signed heading error of each strong candidate's transform, per frame.");
+  a.AddOption("scene", "scene folder", "", true);
+  a.AddOption("map", "map package", "", true);
+  a.AddFlag("verbose", "one line per frame");
+  AddKnobs(&a);
+  if (Status s = a.Parse(argc, argv, 2); !s.ok()) return ExitWithError(kProgram, s);
+  auto knobs = KnobsFrom(a, a.Get("scene"));
+  if (!knobs.ok()) return ExitWithError(kProgram, knobs.status());
+  auto camera = ReadCameraJson(a.Get("scene") + "/rover/cameras.json");
+  auto frames = ListImages(a.Get("scene") + "/rover/images");
+  auto truth = ReadPathCsv(a.Get("scene") + "/rover/path.csv");
+  auto align = AlignPackage(a.Get("scene"), a.Get("map"));
+  if (!camera.ok() || !frames.ok() || !truth.ok() || !align.ok()) {
+    return ExitWithError(kProgram, Status::InvalidArgument("bad scene or map"));
+  }
+  auto loc = Localizer::Open(a.Get("map"), knobs->loc);
+  if (!loc.ok()) return ExitWithError(kProgram, loc.status());
+  const Eigen::Vector2d look =
+      LookPointInBody(*camera, knobs->loc.mount, knobs->loc.look_max_range_m);
+  std::vector<double> all_deg, top_deg, look_err_m;
+  int localized = 0;
+  const size_t n = std::min(frames->size(), truth->size());
+  for (size_t k = 0; k < n; ++k) {
+    auto image = ReadImage((*frames)[k]);
+    if (!image.ok()) return ExitWithError(kProgram, image.status());
+    auto r = loc->LocalizeImage(*image, *camera, nullptr);
+    if (!r.ok()) return ExitWithError(kProgram, r.status());
+    localized += r->localized ? 1 : 0;
+    const Pose2& t = (*truth)[k].pose;
+    const double lx =
+        t.x_m + std::cos(t.heading_rad) * look.x() - std::sin(t.heading_rad) * look.y();
+    const double ly =
+        t.y_m + std::sin(t.heading_rad) * look.x() + std::cos(t.heading_rad) * look.y();
+    double first = NAN;
+    for (const CandidateLocation& c : r->candidates) {
+      if (!c.has_heading) continue;
+      const double e =
+          WrapAngle(c.observed_heading_rad + align->yaw_rad - t.heading_rad) * 180.0 / kPi;
+      all_deg.push_back(e);
+      if (std::isnan(first)) first = e;
+      const Eigen::Vector3d w =
+          align->scale * align->R *
+              Eigen::Vector3d(c.observed_look_point_m.x(), c.observed_look_point_m.y(), 0.0) +
+          align->t;
+      look_err_m.push_back(std::hypot(w.x() - lx, w.y() - ly));
+    }
+    if (!std::isnan(first)) top_deg.push_back(first);
+    if (a.Flag("verbose")) {
+      std::printf("frame %3zu cand %2zu true heading %7.1f  best-candidate error %6.2f deg\n", k,
+                  r->candidates.size(), t.heading_rad * 180 / kPi, first);
+    }
+  }
+  auto stats = [](std::vector<double> v, const char* name) {
+    if (v.empty()) {
+      std::printf("%-34s %5s\n", name, "none");
+      return;
+    }
+    double mean = 0, abs_sum = 0;
+    for (double x : v) mean += x, abs_sum += std::abs(x);
+    mean /= v.size();
+    std::vector<double> absv;
+    for (double x : v) absv.push_back(std::abs(x));
+    std::sort(v.begin(), v.end());
+    std::sort(absv.begin(), absv.end());
+    std::printf("%-34s %5zu %9.2f %9.2f %9.2f %9.2f\n", name, v.size(), mean, v[v.size() / 2],
+                absv[absv.size() / 2], absv[std::min(absv.size() - 1, absv.size() * 95 / 100)]);
+  };
+  std::printf("localized %d/%zu frames\n", localized, n);
+  std::printf("%-34s %5s %9s %9s %9s %9s\n", "", "n", "mean", "median", "|med|", "|p95|");
+  stats(top_deg, "heading error, best candidate (deg)");
+  stats(all_deg, "heading error, all candidates (deg)");
+  stats(look_err_m, "look point error, all (m)");
+  return 0;
+}
+
+// The sun-change table: traverses rendered under other suns than the map flight (az 135, el 40)
+// against oracle maps of the same aerial stills, per equalization, with the same feature budget
+// for every equalization (a low Hessian threshold and a cap, so that "none" is not starved of
+// features by a threshold tuned for equalized images).
+int RunSun(int argc, const char* const* argv) {
+  ArgParser a(
+      "bench_localizer sun",
+      "Sun angle of the traverse vs the flight, per equalization, at equal feature counts.");
+  a.AddOption("work", "folder of scenes and oracle maps", "/tmp/helimap_bench_localizer");
+  a.AddOption("suns", "rover suns az,el separated by ';' (135,40 = the flight's)",
+              "135,40;160,50;200,35;250,25");
+  a.AddOption("seeds", "rich-terrain seeds (1..N)", "2");
+  a.AddOption("eqs", "equalizations of map and rover: none,luma,clahe", "none,luma,clahe");
+  a.AddOption("hessian", "SURF Hessian threshold of the maps (and queries)", "100");
+  a.AddOption("max-features", "feature cap per image of the maps (and queries)", "6000");
+  AddKnobs(&a);
+  if (Status s = a.Parse(argc, argv, 2); !s.ok()) return ExitWithError(kProgram, s);
+  auto seeds = a.GetInt("seeds");
+  auto hessian = a.GetDouble("hessian");
+  auto max_features = a.GetInt("max-features");
+  if (!seeds.ok() || !hessian.ok() || !max_features.ok()) {
+    return ExitWithError(kProgram,
+                         Status::InvalidArgument("--seeds/--hessian/--max-features: numbers"));
+  }
+  const std::string work = a.Get("work");
+  if (Status s = CreateDirectories(work); !s.ok()) return ExitWithError(kProgram, s);
+  std::printf("%-8s %4s %-6s %9s %9s %6s %11s %6s %9s %7s\n", "sun", "seed", "eq", "map_kp/im",
+              "query_kp", "conv", "in0.5m5d", "%", "median_m", "loc");
+  std::vector<std::vector<double>> suns;
+  {
+    std::stringstream ss(a.Get("suns"));
+    std::string item;
+    while (std::getline(ss, item, ';')) {
+      const auto parts = SplitComma(item);
+      if (parts.size() != 2) {
+        return ExitWithError(kProgram, Status::InvalidArgument("--suns: az,el;az,el..."));
+      }
+      suns.push_back({std::stod(parts[0]), std::stod(parts[1])});
+    }
+  }
+  for (const auto& sun : suns) {
+    for (int seed = 1; seed <= *seeds; ++seed) {
+      // The flight (and so the map) is the same in every scene of a seed: build maps once, in the
+      // scene whose traverse has the flight's sun.
+      auto base = EnsureScene(work, "rich", seed, {});
+      if (!base.ok()) return ExitWithError(kProgram, base.status());
+      const bool same_sun = sun[0] == 135.0 && sun[1] == 40.0;
+      auto scene = same_sun ? base : EnsureScene(work, "rich", seed, sun);
+      if (!scene.ok()) return ExitWithError(kProgram, scene.status());
+      for (const std::string& eq : SplitComma(a.Get("eqs"))) {
+        double map_kp = 0;
+        auto map = EnsureMap(*base, eq, *hessian, static_cast<int>(*max_features), &map_kp);
+        if (!map.ok()) return ExitWithError(kProgram, map.status());
+        auto knobs = KnobsFrom(a, *scene);
+        if (!knobs.ok()) return ExitWithError(kProgram, knobs.status());
+        auto f = RunTraverse(*scene, *map, *knobs, -1, 0, false);
+        if (!f.ok()) return ExitWithError(kProgram, f.status());
+        char sun_name[32], in[32];
+        std::snprintf(sun_name, sizeof(sun_name), "%.0f/%.0f", sun[0], sun[1]);
+        std::snprintf(in, sizeof(in), "%d/%d", f->within, f->after);
+        std::printf("%-8s %4d %-6s %9.0f %9.0f %6d %11s %6.0f %9.3f %3d/%-3d\n", sun_name, seed,
+                    eq.c_str(), map_kp, f->query_features, f->converge_step, in,
+                    f->after > 0 ? 100.0 * f->within / f->after : 0.0, f->median_err_m,
+                    f->localized, f->steps);
+        std::fflush(stdout);
+      }
+    }
+  }
+  std::printf(
+      "sun = rover sun az/el (flight: 135/40); eq = equalization of map and rover; map_kp/im, "
+      "query_kp = mean features per aerial still / per query; conv = 1-based update of the first "
+      "converged belief (-1 never); in0.5m5d = steps after it within 0.5 m and 5 deg; median over "
+      "them; loc = frames with a strong map image.\n");
+  return 0;
+}
+
 long PeakRssKb() {
   struct rusage u;
   getrusage(RUSAGE_SELF, &u);
@@ -491,7 +696,7 @@ int RunLatency(int argc, const char* const* argv) {
 
 int Main(int argc, const char* const* argv) {
   if (argc < 2) {
-    std::cerr << "usage: bench_localizer oracle|run|accuracy|latency [options]\n";
+    std::cerr << "usage: bench_localizer oracle|run|accuracy|latency|heading|sun [options]\n";
     return 2;
   }
   const std::string cmd = argv[1];
@@ -499,6 +704,8 @@ int Main(int argc, const char* const* argv) {
   if (cmd == "run") return RunOne(argc, argv);
   if (cmd == "accuracy") return RunAccuracy(argc, argv);
   if (cmd == "latency") return RunLatency(argc, argv);
+  if (cmd == "heading") return RunHeading(argc, argv);
+  if (cmd == "sun") return RunSun(argc, argv);
   return ExitWithError(kProgram, Status::InvalidArgument("unknown command '" + cmd + "'"));
 }
 

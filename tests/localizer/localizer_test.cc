@@ -214,6 +214,42 @@ TEST_F(LocalizerTest, LocalizesAnObliqueQueryWithAMetricPose) {
   EXPECT_FALSE(loc->LocalizeImage(cv::Mat(100, 100, CV_8UC1), cam, nullptr).ok());
 }
 
+// The heading a candidate's 2-D transform implies (bird's-eye query vs nadir map image) on a known
+// geometry: a rover camera 2 m above the textured plane, pitched down 40 deg, at several headings
+// (the map images are north-up nadir views; a sign error in the warp's axes, a mount or map-image
+// yaw or a half-pixel convention error shows here as a degree-level bias).
+TEST_F(LocalizerTest, CandidateHeadingsFromTheBirdsEyeTransformAreUnbiased) {
+  LocalizerOptions o;
+  o.mount = CameraMount{2.0, 40.0 * M_PI / 180.0, 0.3};
+  o.estimate_pose = false;
+  auto loc = Localizer::Open(*path_, o);
+  ASSERT_TRUE(loc.ok()) << loc.status().ToString();
+  const CameraIntrinsics cam = Cam();
+  const Eigen::Vector2d look = LookPointInBody(cam, o.mount, o.look_max_range_m);
+  double sum_deg = 0.0;
+  int n = 0;
+  for (double heading_deg : {-150.0, -60.0, 0.0, 35.0, 100.0}) {
+    SCOPED_TRACE(heading_deg);
+    const Pose2 truth{18.0, 21.0, heading_deg * M_PI / 180.0};
+    const cv::Mat query = Render(*texture_, cam, CamFromWorld(truth, 0.0, o.mount));
+    auto r = loc->LocalizeImage(query, cam, nullptr);
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    ASSERT_TRUE(r->localized) << r->message;
+    const CandidateLocation& best = r->candidates[0];
+    ASSERT_TRUE(best.has_heading);
+    const double err_deg = WrapAngle(best.observed_heading_rad - truth.heading_rad) * 180.0 / M_PI;
+    EXPECT_LT(std::abs(err_deg), 1.0);
+    sum_deg += err_deg;
+    ++n;
+    // And its look point lands where the camera looks.
+    const double c = std::cos(truth.heading_rad), s = std::sin(truth.heading_rad);
+    EXPECT_LT(std::hypot(best.observed_look_point_m.x() - (truth.x_m + c * look.x()),
+                         best.observed_look_point_m.y() - (truth.y_m + s * look.x())),
+              0.05);
+  }
+  EXPECT_LT(std::abs(sum_deg / n), 0.5);
+}
+
 TEST_F(LocalizerTest, OpenNamesAMissingOrCorruptFile) {
   auto missing = Localizer::Open("/nonexistent/map.hmap", LocalizerOptions());
   ASSERT_FALSE(missing.ok());
@@ -342,6 +378,135 @@ TEST_F(LocalizerTest, SearchesTiledPackagesWithTheirCodecsAndStoredIndices) {
     EXPECT_FALSE(rf->localized);
     std::remove(tiled.c_str());
   }
+}
+
+// Two tiles side by side over the fixture's landmarks, both with `encoding` (one shared codebook
+// trained on all rows, stored in tile 0). kOverlap: both tiles hold every landmark, as tiles whose
+// cores grown by the tiler's overlap cover the same ground. kNearDuplicate: tile 0 holds every
+// landmark, tile 1 a copy of each as a new landmark (descriptor perturbed by 1e-4 of its norm,
+// no track, 100 m away): every query's nearest and second-nearest landmarks are then in
+// different tiles and about equally far.
+enum class TwoTiles { kOverlap, kNearDuplicate };
+Status WriteTwoTiles(const std::string& source, const std::string& path, TwoTiles mode,
+                     const std::string& encoding) {
+  HELIMAP_ASSIGN_OR_RETURN(featuredb::PackageReader reader, featuredb::PackageReader::Open(source));
+  HELIMAP_ASSIGN_OR_RETURN(featuredb::MapPackage pkg, reader.ReadAll());
+  const size_t n = pkg.landmarks.size();
+  if (mode == TwoTiles::kNearDuplicate) {
+    std::mt19937_64 rng(5);
+    std::normal_distribution<float> noise(0.0f, 1.0f);
+    for (size_t i = 0; i < n; ++i) {
+      featuredb::Landmark d = pkg.landmarks[i];
+      d.landmark_id = static_cast<uint32_t>(n + i + 1);
+      d.position[0] += 100.0;
+      d.track.clear();
+      std::vector<float> v(d.descriptor.size() / 4);
+      std::memcpy(v.data(), d.descriptor.data(), d.descriptor.size());
+      double norm = 0.0;
+      for (float x : v) norm += static_cast<double>(x) * x;
+      const float sigma = static_cast<float>(1e-4 * std::sqrt(norm / v.size()));
+      for (float& x : v) x += sigma * noise(rng);
+      std::memcpy(d.descriptor.data(), v.data(), d.descriptor.size());
+      pkg.landmarks.push_back(std::move(d));
+    }
+  }
+  featuredb::TileGrid grid;
+  grid.origin_x_m = -10.0;
+  grid.origin_y_m = -10.0;
+  grid.tile_size_x_m = 60.0;
+  grid.tile_size_y_m = 60.0;
+  grid.num_cols = 2;
+  grid.num_rows = 1;
+  pkg.tile_grid = grid;
+  pkg.tiles.assign(2, featuredb::Tile());
+  pkg.tiles[1].col = 1;
+  for (uint32_t i = 0; i < n; ++i) {
+    pkg.tiles[0].landmark_indices.push_back(i);
+    pkg.tiles[1].landmark_indices.push_back(mode == TwoTiles::kOverlap ? i : n + i);
+  }
+  const int dims = static_cast<int>(pkg.landmarks[0].descriptor.size() / 4);
+  cv::Mat all(static_cast<int>(pkg.landmarks.size()), dims, CV_32F);
+  for (size_t i = 0; i < pkg.landmarks.size(); ++i) {
+    std::memcpy(all.ptr(static_cast<int>(i)), pkg.landmarks[i].descriptor.data(),
+                pkg.landmarks[i].descriptor.size());
+  }
+  HELIMAP_ASSIGN_OR_RETURN(features::CodecOptions co, features::ParseCompression(encoding));
+  std::optional<features::DescriptorCodec> codec;
+  if (!co.is_raw()) {
+    HELIMAP_ASSIGN_OR_RETURN(features::DescriptorCodec c,
+                             features::DescriptorCodec::Train(all.rowRange(0, n), co));
+    codec = std::move(c);
+  }
+  for (size_t t = 0; t < 2; ++t) {
+    featuredb::Tile& tile = pkg.tiles[t];
+    cv::Mat rows(static_cast<int>(tile.landmark_indices.size()), dims, CV_32F);
+    for (size_t k = 0; k < tile.landmark_indices.size(); ++k) {
+      all.row(static_cast<int>(tile.landmark_indices[k])).copyTo(rows.row(static_cast<int>(k)));
+    }
+    cv::Mat search = rows;
+    features::DescriptorType type = features::DescriptorType::kFloat32;
+    tile.descriptor_encoding = "raw";
+    if (codec) {
+      tile.descriptor_encoding = codec->encoding();
+      if (t == 0) tile.codebook = codec->SerializeCodebook();
+      HELIMAP_ASSIGN_OR_RETURN(search, codec->Encode(rows));
+      if (codec->quantized()) type = features::DescriptorType::kUint8;
+    }
+    tile.search_descriptors.assign(search.data, search.data + search.total() * search.elemSize());
+    if (codec && codec->product_quantized()) {
+      tile.index_kind = "pq_adc";
+      continue;
+    }
+    HELIMAP_ASSIGN_OR_RETURN(features::Matcher m,
+                             features::Matcher::Build(search, type, features::MatcherOptions()));
+    HELIMAP_ASSIGN_OR_RETURN(tile.index_blob, m.SerializeIndex());
+    tile.index_kind = "flann_kdtree";
+  }
+  return featuredb::WritePackage(pkg, path).status();
+}
+
+TEST_F(LocalizerTest, RatioTestRunsAcrossTiles) {
+  LocalizerOptions o;
+  o.mount = CameraMount{12.0, 1.2, 0.0};
+  o.birds_eye = false;
+  const Pose2 truth{17.0, 16.0, 0.6};
+  const CameraIntrinsics cam = Cam();
+  const cv::Mat query = Render(*texture_, cam, CamFromWorld(truth, 0.0, o.mount));
+  auto untiled = Localizer::Open(*path_, o);
+  ASSERT_TRUE(untiled.ok()) << untiled.status().ToString();
+  auto reference = untiled->LocalizeImage(query, cam, nullptr);
+  ASSERT_TRUE(reference.ok() && reference->localized);
+  ASSERT_GT(reference->num_matches, 50);
+  for (const char* encoding : {"raw", "pca32_pq16"}) {
+    SCOPED_TRACE(encoding);
+    const std::string tiled = ::testing::TempDir() + "/localizer_test_two_tiles.hmap";
+    // The same landmarks in two overlapping tiles count once: the query matches as untiled (a
+    // merge that kept both copies would see d1 == d2 and reject everything).
+    ASSERT_TRUE(WriteTwoTiles(*path_, tiled, TwoTiles::kOverlap, encoding).ok());
+    auto loc = Localizer::Open(tiled, o);
+    ASSERT_TRUE(loc.ok()) << loc.status().ToString();
+    auto r = loc->LocalizeImage(query, cam, nullptr);
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    EXPECT_EQ(r->num_tiles_searched, 2);
+    EXPECT_TRUE(r->localized) << r->message;
+    EXPECT_GE(r->num_matches, 0.8 * reference->num_matches) << reference->num_matches;
+    // Near-duplicate landmarks in the other tile make every match ambiguous: a per-tile ratio
+    // test passes them in both tiles (about reference->num_matches), the global one in neither.
+    ASSERT_TRUE(WriteTwoTiles(*path_, tiled, TwoTiles::kNearDuplicate, encoding).ok());
+    auto dup = Localizer::Open(tiled, o);
+    ASSERT_TRUE(dup.ok()) << dup.status().ToString();
+    auto rd = dup->LocalizeImage(query, cam, nullptr);
+    ASSERT_TRUE(rd.ok()) << rd.status().ToString();
+    EXPECT_EQ(rd->num_tiles_searched, 2);
+    EXPECT_LT(rd->num_matches, 0.05 * reference->num_matches) << reference->num_matches;
+    EXPECT_FALSE(rd->localized);
+    std::remove(tiled.c_str());
+  }
+  // The localizer's search has no cross check (it would need an index over the queries of all
+  // tiles); asking for one is an error, not silently ignored.
+  LocalizerOptions cc = o;
+  cc.matcher.cross_check = true;
+  EXPECT_NE(cc.Check().message().find("cross_check"), std::string::npos);
 }
 
 TEST(RoverTrackerOptions, ScaleWithTheMapAndDefaultsPassCheck) {
