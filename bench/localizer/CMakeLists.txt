@@ -17,3 +17,14 @@ target_link_libraries(bench_caliterra_heldout PRIVATE helimap_localizer helimap_
 set_target_properties(bench_caliterra_heldout PROPERTIES RUNTIME_OUTPUT_DIRECTORY
                       ${PROJECT_BINARY_DIR}/bench)
 target_compile_options(bench_caliterra_heldout PRIVATE ${HELIMAP_WARNINGS})
+
+# Issue 7's benchmark beside COLMAP's image_registrator on a ~1400-image aerial map
+# (bench/localizer/registrator_bench.sh drives registrator_prepare and the colmap CLI).
+if(TARGET helimap_colmap_db)
+  add_executable(registrator_prepare registrator_prepare.cc)
+  target_link_libraries(registrator_prepare PRIVATE helimap_localizer_oracle helimap_sim
+                        helimap_colmap_db helimap_base opencv_imgcodecs)
+  set_target_properties(registrator_prepare PROPERTIES RUNTIME_OUTPUT_DIRECTORY
+                        ${PROJECT_BINARY_DIR}/bench)
+  target_compile_options(registrator_prepare PRIVATE ${HELIMAP_WARNINGS})
+endif()
