@@ -1,44 +1,26 @@
 #include "geomatch/georef.h"
 
 #include <cmath>
+#include <limits>
 #include <nlohmann/json.hpp>
 #include <vector>
 
 #include "base/file_util.h"
+#include "featuredb/geodesy.h"
 
 namespace helimap::geomatch {
 namespace {
 
-constexpr double kDegToRad = M_PI / 180.0;
-
-void EcefFromGeodetic(const GeoOrigin& g, double lat_deg, double lon_deg, double alt_m,
-                      double xyz[3]) {
-  const double e2 = g.f * (2.0 - g.f);
-  const double lat = lat_deg * kDegToRad, lon = lon_deg * kDegToRad;
-  const double n = g.a_m / std::sqrt(1.0 - e2 * std::sin(lat) * std::sin(lat));
-  xyz[0] = (n + alt_m) * std::cos(lat) * std::cos(lon);
-  xyz[1] = (n + alt_m) * std::cos(lat) * std::sin(lon);
-  xyz[2] = (n * (1.0 - e2) + alt_m) * std::sin(lat);
+// The ENU frame of `g`; an error for an origin that fails Check().
+Expected<featuredb::EnuFrame> WorldFrame(const GeoOrigin& g) {
+  featuredb::Ellipsoid e;
+  e.name = g.ellipsoid;
+  e.a_m = g.a_m;
+  e.f = g.f;
+  return featuredb::EnuFrame::Create(e, {g.lat_deg, g.lon_deg, g.alt_m});
 }
 
-// Iterative inverse (converges to ~1e-12 rad in a few steps for any height near the surface).
-void GeodeticFromEcef(const GeoOrigin& g, const double xyz[3], double* lat_deg, double* lon_deg,
-                      double* alt_m) {
-  const double e2 = g.f * (2.0 - g.f);
-  const double p = std::hypot(xyz[0], xyz[1]);
-  const double lon = std::atan2(xyz[1], xyz[0]);
-  double lat = std::atan2(xyz[2], p * (1.0 - e2));
-  double h = 0.0;
-  for (int i = 0; i < 10; ++i) {
-    const double s = std::sin(lat);
-    const double n = g.a_m / std::sqrt(1.0 - e2 * s * s);
-    h = std::abs(std::cos(lat)) > 1e-9 ? p / std::cos(lat) - n : std::abs(xyz[2]) - n * (1 - e2);
-    lat = std::atan2(xyz[2], p * (1.0 - e2 * n / (n + h)));
-  }
-  *lat_deg = lat / kDegToRad;
-  *lon_deg = lon / kDegToRad;
-  *alt_m = h;
-}
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 Expected<GeoOrigin> ParseGeoOrigin(const nlohmann::json& j, const std::string& origin) {
   if (!j.is_object()) return Status::InvalidArgument(origin + ": geo_origin must be an object");
@@ -62,42 +44,26 @@ Expected<GeoOrigin> ParseGeoOrigin(const nlohmann::json& j, const std::string& o
 
 }  // namespace
 
-Status GeoOrigin::Check() const {
-  if (!(a_m > 0.0)) return Status::InvalidArgument("GeoOrigin.a_m must be > 0");
-  if (!(f >= 0.0 && f < 1.0)) return Status::InvalidArgument("GeoOrigin.f must be in [0, 1)");
-  if (!(std::abs(lat_deg) <= 90.0)) {
-    return Status::InvalidArgument("GeoOrigin.lat_deg must be in [-90, 90]");
-  }
-  if (!std::isfinite(lon_deg) || !std::isfinite(alt_m)) {
-    return Status::InvalidArgument("GeoOrigin.lon_deg and alt_m must be finite");
-  }
-  return Status::Ok();
-}
+Status GeoOrigin::Check() const { return WorldFrame(*this).status().WithContext("GeoOrigin"); }
 
 void GeodeticFromEnu(const GeoOrigin& origin, double e_m, double n_m, double u_m, double* lat_deg,
                      double* lon_deg, double* alt_m) {
-  double o[3];
-  EcefFromGeodetic(origin, origin.lat_deg, origin.lon_deg, origin.alt_m, o);
-  const double lat = origin.lat_deg * kDegToRad, lon = origin.lon_deg * kDegToRad;
-  const double sl = std::sin(lat), cl = std::cos(lat), so = std::sin(lon), co = std::cos(lon);
-  // ecef = o + R^T enu with the rows of R being the East, North, Up unit vectors in ECEF.
-  const double xyz[3] = {o[0] - so * e_m - sl * co * n_m + cl * co * u_m,
-                         o[1] + co * e_m - sl * so * n_m + cl * so * u_m,
-                         o[2] + cl * n_m + sl * u_m};
-  GeodeticFromEcef(origin, xyz, lat_deg, lon_deg, alt_m);
+  const auto frame = WorldFrame(origin);
+  const featuredb::Geodetic g =
+      frame.ok() ? frame->FromEnu({e_m, n_m, u_m}) : featuredb::Geodetic{kNaN, kNaN, kNaN};
+  *lat_deg = g.lat_deg;
+  *lon_deg = g.lon_deg;
+  *alt_m = g.alt_m;
 }
 
 void EnuFromGeodetic(const GeoOrigin& origin, double lat_deg, double lon_deg, double alt_m,
                      double* e_m, double* n_m, double* u_m) {
-  double o[3], p[3];
-  EcefFromGeodetic(origin, origin.lat_deg, origin.lon_deg, origin.alt_m, o);
-  EcefFromGeodetic(origin, lat_deg, lon_deg, alt_m, p);
-  const double d[3] = {p[0] - o[0], p[1] - o[1], p[2] - o[2]};
-  const double lat = origin.lat_deg * kDegToRad, lon = origin.lon_deg * kDegToRad;
-  const double sl = std::sin(lat), cl = std::cos(lat), so = std::sin(lon), co = std::cos(lon);
-  *e_m = -so * d[0] + co * d[1];
-  *n_m = -sl * co * d[0] - sl * so * d[1] + cl * d[2];
-  *u_m = cl * co * d[0] + cl * so * d[1] + sl * d[2];
+  const auto frame = WorldFrame(origin);
+  const featuredb::Vec3 enu =
+      frame.ok() ? frame->ToEnu({lat_deg, lon_deg, alt_m}) : featuredb::Vec3{kNaN, kNaN, kNaN};
+  *e_m = enu[0];
+  *n_m = enu[1];
+  *u_m = enu[2];
 }
 
 cv::Point2d MapGeoref::WorldFromPixel(const cv::Point2d& p) const {

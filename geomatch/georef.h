@@ -7,8 +7,8 @@
 //
 // World frame (docs/coordinate_frames.md): x east, y north, z up. When a geo origin is known, the
 // world frame is the local East-North-Up frame at (lat, lon, alt) on the origin's ellipsoid, and
-// GeodeticFromEnu() converts exactly (closed-form ECEF, Bowring/Heikkinen inverse), without
-// GeographicLib so that the rover build stays light.
+// GeodeticFromEnu() converts exactly through featuredb/geodesy.h (closed-form ECEF, iterated
+// Bowring inverse), without GeographicLib so that the rover build stays light.
 #pragma once
 
 #include <array>
@@ -34,7 +34,8 @@ struct GeoOrigin {
   Status Check() const;
 };
 
-// Geodetic coordinates of the ENU point (e, n, u) metres relative to `origin`.
+// Geodetic coordinates of the ENU point (e, n, u) metres relative to `origin` (NaN when
+// origin.Check() fails).
 void GeodeticFromEnu(const GeoOrigin& origin, double e_m, double n_m, double u_m, double* lat_deg,
                      double* lon_deg, double* alt_m);
 // Inverse of GeodeticFromEnu().

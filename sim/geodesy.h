@@ -1,25 +1,23 @@
 // Geo-tagging for the simulator: the world frame's origin is placed at a geodetic point, world axes
 // are local East-North-Up there, and world points convert to latitude/longitude/height on an
-// ellipsoid (Earth WGS84 or the Mars IAU 2000 ellipsoid). Self-contained (no GeographicLib) so that
-// the simulator keeps its small dependency set; exact to well below a millimetre over kilometres.
+// ellipsoid (Earth WGS84 or the Mars IAU 2000 ellipsoid). Thin Eigen wrappers over the project's
+// one geodesy implementation, featuredb/geodesy.h (no GeographicLib; < 1e-6 m everywhere).
 #pragma once
 
 #include <Eigen/Core>
 #include <string>
 
 #include "base/status.h"
+#include "featuredb/map_data.h"
 
 namespace helimap {
 namespace sim {
 
-// A reference ellipsoid: semi-major axis a (metres) and flattening f.
-struct Ellipsoid {
-  std::string name = "WGS84";
-  double a_m = 6378137.0;
-  double f = 1.0 / 298.257223563;
-
+// A reference ellipsoid: semi-major axis a (metres) and flattening f (featuredb::Ellipsoid's
+// fields), with the simulator's presets.
+struct Ellipsoid : featuredb::Ellipsoid {
   static Ellipsoid Wgs84();
-  // IAU 2000 Mars ellipsoid: a = 3396.19 km, b = 3376.20 km.
+  // IAU 2000 Mars ellipsoid: a = 3396.19 km, b = 3376.20 km exactly (f = (a - b) / a).
   static Ellipsoid Mars2000();
   // "wgs84" | "mars".
   static Expected<Ellipsoid> FromName(const std::string& name);
@@ -36,11 +34,12 @@ struct GeoOrigin {
 
 // Earth-centred, Earth-fixed coordinates of a geodetic point.
 Eigen::Vector3d GeodeticToEcef(const Ellipsoid& e, double lat_deg, double lon_deg, double alt_m);
-// Inverse of GeodeticToEcef (iterative, converges to < 1e-9 m).
+// Inverse of GeodeticToEcef (featuredb::GeodeticFromEcef, < 1e-6 m).
 void EcefToGeodetic(const Ellipsoid& e, const Eigen::Vector3d& ecef, double* lat_deg,
                     double* lon_deg, double* alt_m);
 
-// World (ENU at the origin) -> geodetic, and back.
+// World (ENU at the origin) -> geodetic, and back. An invalid origin (|lat| > 90, a bad ellipsoid)
+// gives NaN results.
 void WorldToGeodetic(const GeoOrigin& origin, const Eigen::Vector3d& world, double* lat_deg,
                      double* lon_deg, double* alt_m);
 Eigen::Vector3d GeodeticToWorld(const GeoOrigin& origin, double lat_deg, double lon_deg,

@@ -1,8 +1,5 @@
 #include "tiler/extract.h"
 
-#include <Eigen/Geometry>
-#include <GeographicLib/Geocentric.hpp>
-#include <GeographicLib/LocalCartesian.hpp>
 #include <algorithm>
 #include <cmath>
 #include <functional>
@@ -13,6 +10,7 @@
 #include <unordered_set>
 
 #include "base/file_util.h"
+#include "featuredb/geodesy.h"
 #include "tiler/elevation.h"
 #include "tiler/tiler.h"
 
@@ -22,35 +20,22 @@ using featuredb::GeoFrame;
 using featuredb::MapPackage;
 
 namespace {
-GeographicLib::LocalCartesian MakeEnu(const GeoFrame& geo) {
-  const GeographicLib::Geocentric earth(geo.ellipsoid.a_m, geo.ellipsoid.f);
-  return GeographicLib::LocalCartesian(geo.origin_lat_deg, geo.origin_lon_deg, geo.origin_alt_m,
-                                       earth);
-}
-Eigen::Quaterniond EnuFromMapQ(const GeoFrame& geo) {
-  return Eigen::Quaterniond(geo.enu_from_map_q[0], geo.enu_from_map_q[1], geo.enu_from_map_q[2],
-                            geo.enu_from_map_q[3])
-      .normalized();
-}
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 }  // namespace
 
 std::array<double, 2> MapXyFromGeodetic(const GeoFrame& geo, double lat_deg, double lon_deg,
                                         double alt_m) {
-  double e, n, u;
-  MakeEnu(geo).Forward(lat_deg, lon_deg, alt_m, e, n, u);
-  const Eigen::Vector3d enu(e, n, u);
-  const Eigen::Vector3d t(geo.enu_from_map_t[0], geo.enu_from_map_t[1], geo.enu_from_map_t[2]);
-  const Eigen::Vector3d map = EnuFromMapQ(geo).conjugate() * (enu - t) / geo.enu_from_map_scale;
-  return {map.x(), map.y()};
+  const auto conv = featuredb::GeoFrameConverter::Create(geo);
+  if (!conv.ok()) return {kNaN, kNaN};
+  const featuredb::Vec3 map = conv->MapFromGeodetic({lat_deg, lon_deg, alt_m});
+  return {map[0], map[1]};
 }
 
 std::array<double, 3> GeodeticFromMap(const GeoFrame& geo, double x_m, double y_m, double z_m) {
-  const Eigen::Vector3d t(geo.enu_from_map_t[0], geo.enu_from_map_t[1], geo.enu_from_map_t[2]);
-  const Eigen::Vector3d enu =
-      geo.enu_from_map_scale * (EnuFromMapQ(geo) * Eigen::Vector3d(x_m, y_m, z_m)) + t;
-  double lat, lon, h;
-  MakeEnu(geo).Reverse(enu.x(), enu.y(), enu.z(), lat, lon, h);
-  return {lat, lon, h};
+  const auto conv = featuredb::GeoFrameConverter::Create(geo);
+  if (!conv.ok()) return {kNaN, kNaN, kNaN};
+  const featuredb::Geodetic g = conv->GeodeticFromMap({x_m, y_m, z_m});
+  return {g.lat_deg, g.lon_deg, g.alt_m};
 }
 
 Expected<std::vector<Corridor>> ReadCorridorGeoJson(const std::string& path, const GeoFrame& geo) {

@@ -48,10 +48,11 @@ Expected<featuredb::MapPackage> ExtractTiles(const featuredb::MapPackage& packag
 
 // Map-frame (x, y) of a geodetic point through `geo` (z of the map point on the map plane z = 0
 // is not solved for; the ENU up offset is ignored, which is exact for a level map frame).
+// Wraps featuredb::GeoFrameConverter; NaN when `geo` is local or fails GeoFrame::Check().
 std::array<double, 2> MapXyFromGeodetic(const featuredb::GeoFrame& geo, double lat_deg,
                                         double lon_deg, double alt_m);
 
-// Geodetic (lat, lon, alt) of a map-frame point through `geo`.
+// Geodetic (lat, lon, alt) of a map-frame point through `geo` (NaN as above).
 std::array<double, 3> GeodeticFromMap(const featuredb::GeoFrame& geo, double x_m, double y_m,
                                       double z_m);
 
