@@ -92,7 +92,10 @@ bool FeatureConfig::operator==(const FeatureConfig& o) const {
 
 Ellipsoid Ellipsoid::Wgs84() { return Ellipsoid{"WGS84", 6378137.0, 1.0 / 298.257223563}; }
 
-Ellipsoid Ellipsoid::Mars() { return Ellipsoid{"Mars2000", 3396190.0, 1.0 / 169.8944}; }
+// IAU 2000: a = 3396.19 km, b = 3376.20 km (the same constants as sim/ and mapbuilder/).
+Ellipsoid Ellipsoid::Mars() {
+  return Ellipsoid{"Mars2000", 3396190.0, (3396190.0 - 3376200.0) / 3396190.0};
+}
 
 bool Ellipsoid::operator==(const Ellipsoid& o) const {
   return name == o.name && a_m == o.a_m && f == o.f;

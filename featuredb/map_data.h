@@ -84,7 +84,7 @@ struct Ellipsoid {
   double f = 1.0 / 298.257223563;  // Flattening (a - b) / a, dimensionless; 0 for a sphere.
 
   static Ellipsoid Wgs84();
-  // IAU Mars 2000 ellipsoid: a = 3396190 m, f = 1/169.8944.
+  // IAU Mars 2000 ellipsoid: a = 3396190 m, b = 3376200 m (1/f = 169.894447).
   static Ellipsoid Mars();
   bool operator==(const Ellipsoid& o) const;
 };

@@ -6,7 +6,7 @@
 #   geomatch               CLI: `geomatch track ...` and `geomatch check-orbital ...`.
 helimap_add_library(helimap_tracking
   SRCS tracking.cc georef.cc track_output.cc track_command.cc
-  DEPS helimap_base helimap_features ${OpenCV_LIBS}
+  DEPS helimap_base helimap_featuredb helimap_features ${OpenCV_LIBS}
   PRIVATE_DEPS nlohmann_json::nlohmann_json)
 
 if(TARGET helimap_featuredb)

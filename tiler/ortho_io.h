@@ -7,7 +7,7 @@
 //   - when the package is geo-registered, a GeoTIFF (libgeotiff) that GIS tools place at the right
 //     spot: on Earth (WGS84) in the local UTM zone (EPSG 326zz / 327zz, via GeographicLib), on
 //     Mars (or any other ellipsoid) in a user-defined geographic CRS on the package ellipsoid (for
-//     Mars 2000: a = 3396190 m, 1/f = 169.8944, east longitudes, geodetic latitude, which is
+//     Mars 2000: a = 3396190 m, 1/f = 169.894447, east longitudes, geodetic latitude, which is
 //     ESRI:104905 "GCS_Mars_2000"; docs/tiler.md explains IAU_2015:49900). The raster-to-model
 //     transform is an affine ModelTransformationTag fitted to the exact map -> CRS conversion (the
 //     fit residual is reported and is far below a pixel over a survey-sized area).
