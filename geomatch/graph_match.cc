@@ -1,7 +1,9 @@
 #include "geomatch/graph_match.h"
 
 #include <algorithm>
+#include <cmath>
 #include <limits>
+#include <type_traits>
 
 namespace helimap::geomatch {
 
@@ -113,6 +115,35 @@ double MstSimilarity(const std::vector<Eigen::Vector2d>& pa, const std::vector<d
   if (kept_a != nullptr) *kept_a = ka;
   if (kept_b != nullptr) *kept_b = kb;
   return SharedEdgeFraction(qa, MinimumSpanningTree(qa), qb, MinimumSpanningTree(qb), tolerance);
+}
+
+double MedianMstSimilarity(const std::vector<Eigen::Vector2d>& pa,
+                           const std::vector<double>& strength_a,
+                           const std::vector<Eigen::Vector2d>& pb,
+                           const std::vector<double>& strength_b, double tolerance, int count,
+                           int draws, double spread) {
+  // Each set is cut to its strongest n; MstSimilarity() then thins the denser by crowding.
+  auto score_with = [&](int n) {
+    n = std::max(n, 3);
+    auto head = [n](const auto& v) {
+      using V = std::decay_t<decltype(v)>;
+      return v.size() <= static_cast<size_t>(n) ? v : V(v.begin(), v.begin() + n);
+    };
+    // Strengths may be empty (all equal); keep them empty then.
+    const std::vector<double> wa = strength_a.empty() ? strength_a : head(strength_a);
+    const std::vector<double> wb = strength_b.empty() ? strength_b : head(strength_b);
+    return MstSimilarity(head(pa), wa, head(pb), wb, tolerance);
+  };
+  if (draws <= 1 || !(spread > 0.0)) return score_with(count);
+  // Counts above the smaller set's size would all repeat one score.
+  const int top = std::min({count, static_cast<int>(pa.size()), static_cast<int>(pb.size())});
+  std::vector<double> scores;
+  for (int i = 0; i < draws; ++i) {
+    const double f = 1.0 - spread * i / (draws - 1);
+    scores.push_back(score_with(static_cast<int>(std::lround(f * top))));
+  }
+  std::nth_element(scores.begin(), scores.begin() + scores.size() / 2, scores.end());
+  return scores[scores.size() / 2];
 }
 
 }  // namespace helimap::geomatch

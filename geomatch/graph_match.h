@@ -46,4 +46,17 @@ double MstSimilarity(const std::vector<Eigen::Vector2d>& pa, const std::vector<d
                      double tolerance, std::vector<int>* kept_a = nullptr,
                      std::vector<int>* kept_b = nullptr);
 
+// A steadier form of MstSimilarity() for sets sorted strongest first: the median over `draws`
+// scores, draw i using only the strongest n_i points of each set (then thinned as above), with
+// n_i spread evenly over [(1 - spread) * n, n], n = min(count, |pa|, |pb|) (at least 3). One MST
+// score hinges on which weak features enter the tree (a feature more or less re-routes several
+// edges); the median over nested subsets of the strongest, most repeatable features steadies it
+// (measured in docs/geomatch.md). draws <= 1 (or spread 0) is MstSimilarity() on the strongest
+// `count` points of each set.
+double MedianMstSimilarity(const std::vector<Eigen::Vector2d>& pa,
+                           const std::vector<double>& strength_a,
+                           const std::vector<Eigen::Vector2d>& pb,
+                           const std::vector<double>& strength_b, double tolerance, int count,
+                           int draws, double spread);
+
 }  // namespace helimap::geomatch

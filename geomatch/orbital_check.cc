@@ -87,6 +87,79 @@ struct Scored {
   std::string note;
 };
 
+// Exact nearest neighbour among `points` by a uniform bucket grid (about 4 points a bucket) over
+// the bounding box of the points and of every query (`extent_a`, `extent_b`); rings of buckets are
+// searched outwards until no unsearched bucket can hold a closer point.
+class NearestPointGrid {
+ public:
+  NearestPointGrid(const std::vector<Eigen::Vector2d>& points,
+                   const std::vector<Eigen::Vector2d>& extent_a,
+                   const std::vector<Eigen::Vector2d>& extent_b)
+      : points_(points) {
+    Eigen::Vector2d lo(1e300, 1e300), hi(-1e300, -1e300);
+    for (const auto* set : {&points, &extent_a, &extent_b}) {
+      for (const Eigen::Vector2d& p : *set) {
+        lo = lo.cwiseMin(p);
+        hi = hi.cwiseMax(p);
+      }
+    }
+    lo_ = lo;
+    const Eigen::Vector2d size = (hi - lo).cwiseMax(1e-6);
+    cell_ =
+        std::max(1e-6, 2.0 * std::sqrt(size.x() * size.y() / std::max<size_t>(1, points.size())));
+    cols_ = std::clamp(static_cast<int>(size.x() / cell_) + 1, 1, 4096);
+    rows_ = std::clamp(static_cast<int>(size.y() / cell_) + 1, 1, 4096);
+    cell_ = std::max(cell_, std::max(size.x() / (cols_ - 0.5), size.y() / (rows_ - 0.5)));
+    buckets_.resize(static_cast<size_t>(cols_) * rows_);
+    for (size_t i = 0; i < points.size(); ++i) {
+      buckets_[Bucket(points[i])].push_back(static_cast<int>(i));
+    }
+  }
+
+  // Index of the point nearest to `q` (q inside the extent given at construction); -1 if none.
+  int Nearest(const Eigen::Vector2d& q) const {
+    const int qc = Col(q), qr = Row(q);
+    int best = -1;
+    double best_d2 = std::numeric_limits<double>::infinity();
+    for (int ring = 0; ring <= std::max(cols_, rows_); ++ring) {
+      for (int r = qr - ring; r <= qr + ring; ++r) {
+        if (r < 0 || r >= rows_) continue;
+        const bool edge_row = r == qr - ring || r == qr + ring;
+        for (int c = qc - ring; c <= qc + ring; c += (edge_row || ring == 0) ? 1 : 2 * ring) {
+          if (c < 0 || c >= cols_) continue;
+          for (int i : buckets_[static_cast<size_t>(r) * cols_ + c]) {
+            const double d2 = (points_[i] - q).squaredNorm();
+            if (d2 < best_d2 || (d2 == best_d2 && i < best)) {
+              best_d2 = d2;
+              best = i;
+            }
+          }
+        }
+      }
+      // Every bucket outside the searched rings is at least ring * cell_ away from q.
+      if (best >= 0 && std::sqrt(best_d2) <= ring * cell_) break;
+    }
+    return best;
+  }
+
+ private:
+  int Col(const Eigen::Vector2d& p) const {
+    return std::clamp(static_cast<int>((p.x() - lo_.x()) / cell_), 0, cols_ - 1);
+  }
+  int Row(const Eigen::Vector2d& p) const {
+    return std::clamp(static_cast<int>((p.y() - lo_.y()) / cell_), 0, rows_ - 1);
+  }
+  size_t Bucket(const Eigen::Vector2d& p) const {
+    return static_cast<size_t>(Row(p)) * cols_ + Col(p);
+  }
+
+  const std::vector<Eigen::Vector2d>& points_;
+  Eigen::Vector2d lo_;
+  double cell_ = 1.0;
+  int cols_ = 1, rows_ = 1;
+  std::vector<std::vector<int>> buckets_;
+};
+
 }  // namespace
 
 Status OrbitalCheckOptions::Check() const {
@@ -108,6 +181,8 @@ Status OrbitalCheckOptions::Check() const {
   if (!(feature_margin_m >= 0.0)) return bad("feature_margin_m", ">= 0");
   if (!(orbital_psf_px >= 0.0)) return bad("orbital_psf_px", ">= 0");
   if (score_features < 3) return bad("score_features", ">= 3");
+  if (score_draws < 1) return bad("score_draws", ">= 1");
+  if (!(score_spread >= 0.0 && score_spread <= 0.9)) return bad("score_spread", "in [0, 0.9]");
   if (!(landmark_reach_m > 0.0)) return bad("landmark_reach_m", "> 0");
   if (!(min_coverage >= 0.0 && min_coverage <= 1.0)) return bad("min_coverage", "in [0, 1]");
   if (!(ransac_threshold_px > 0.0)) return bad("ransac_threshold_px", "> 0");
@@ -198,19 +273,24 @@ Expected<RegionPlan> PlanRegions(const featuredb::MapPackage& package,
   return plan;
 }
 
-void ApplyCorrection(const Similarity2d& c, double z_ref_m, const std::vector<int>& image_indices,
-                     const std::vector<int>& landmark_indices, featuredb::MapPackage* package) {
+namespace {
+
+// x/y' = c(x/y), z' = z_scale * z + z_offset_m for the landmarks; the same for the camera centres
+// of the images, whose headings turn by c.angle_rad.
+void ApplyCorrectionXyz(const Similarity2d& c, double z_scale, double z_offset_m,
+                        const std::vector<int>& image_indices,
+                        const std::vector<int>& landmark_indices, featuredb::MapPackage* package) {
   for (int i : landmark_indices) {
     auto& p = package->landmarks[i].position;
     const Eigen::Vector2d xy = c.Apply(Eigen::Vector2d(p[0], p[1]));
-    p = {xy.x(), xy.y(), z_ref_m + c.scale * (p[2] - z_ref_m)};
+    p = {xy.x(), xy.y(), z_scale * p[2] + z_offset_m};
   }
   const Eigen::Quaterniond rz(Eigen::AngleAxisd(c.angle_rad, Eigen::Vector3d::UnitZ()));
   for (int i : image_indices) {
     featuredb::MapImage& im = package->images[i];
     const Eigen::Vector3d centre = CameraCentre(im);
     const Eigen::Vector2d xy = c.Apply(centre.head<2>());
-    const Eigen::Vector3d moved(xy.x(), xy.y(), z_ref_m + c.scale * (centre.z() - z_ref_m));
+    const Eigen::Vector3d moved(xy.x(), xy.y(), z_scale * centre.z() + z_offset_m);
     // x_cam = R (x - c) = R Rz^T (x' - c') for x' = Rz x (+ scale and shift).
     Eigen::Quaterniond q(im.cam_from_map_q[0], im.cam_from_map_q[1], im.cam_from_map_q[2],
                          im.cam_from_map_q[3]);
@@ -219,6 +299,14 @@ void ApplyCorrection(const Similarity2d& c, double z_ref_m, const std::vector<in
     im.cam_from_map_q = {q.w(), q.x(), q.y(), q.z()};
     im.cam_from_map_t = {t.x(), t.y(), t.z()};
   }
+}
+
+}  // namespace
+
+void ApplyCorrection(const Similarity2d& c, double z_ref_m, const std::vector<int>& image_indices,
+                     const std::vector<int>& landmark_indices, featuredb::MapPackage* package) {
+  ApplyCorrectionXyz(c, c.scale, (1.0 - c.scale) * z_ref_m, image_indices, landmark_indices,
+                     package);
 }
 
 cv::Mat RenderLandmarksTopDown(const featuredb::MapPackage& package,
@@ -358,8 +446,79 @@ Expected<MapOrthophoto> OrthophotoFromTilePatches(const featuredb::MapPackage& p
   return out;
 }
 
+Expected<MapToOrbitalFrame> OrbitalWorldFromMap(const featuredb::MapPackage& package,
+                                                const MapGeoref& orbital) {
+  MapToOrbitalFrame out;
+  const featuredb::GeoFrame& gf = package.geo_frame;
+  if (!gf.has_geo || !orbital.geo_origin) return out;
+  HELIMAP_RETURN_IF_ERROR(gf.Check().WithContext("package geo frame"));
+  HELIMAP_RETURN_IF_ERROR(orbital.geo_origin->Check().WithContext("orbital geo origin"));
+  const GeoOrigin& to = *orbital.geo_origin;
+  if (std::abs(gf.ellipsoid.a_m - to.a_m) > 1e-3 || std::abs(gf.ellipsoid.f - to.f) > 1e-12) {
+    return Status::InvalidArgument("the package's geo frame (ellipsoid " + gf.ellipsoid.name +
+                                   ") and the orbital image's geo origin (ellipsoid " +
+                                   to.ellipsoid + ") are on different ellipsoids");
+  }
+  GeoOrigin from;
+  from.ellipsoid = gf.ellipsoid.name;
+  from.a_m = gf.ellipsoid.a_m;
+  from.f = gf.ellipsoid.f;
+  from.lat_deg = gf.origin_lat_deg;
+  from.lon_deg = gf.origin_lon_deg;
+  from.alt_m = gf.origin_alt_m;
+  const Eigen::Quaterniond q(gf.enu_from_map_q[0], gf.enu_from_map_q[1], gf.enu_from_map_q[2],
+                             gf.enu_from_map_q[3]);
+  const Eigen::Vector3d t(gf.enu_from_map_t[0], gf.enu_from_map_t[1], gf.enu_from_map_t[2]);
+  auto world_of = [&](const Eigen::Vector3d& x_map) {
+    const Eigen::Vector3d enu = gf.enu_from_map_scale * (q.normalized() * x_map) + t;
+    double lat = 0, lon = 0, h = 0, e = 0, n = 0, u = 0;
+    GeodeticFromEnu(from, enu.x(), enu.y(), enu.z(), &lat, &lon, &h);
+    EnuFromGeodetic(to, lat, lon, h, &e, &n, &u);
+    return Eigen::Vector2d(e, n);
+  };
+  // Sample points: the landmarks (evenly strided), or a 100 m grid about the origin without them.
+  std::vector<Eigen::Vector3d> samples;
+  const size_t nl = package.landmarks.size();
+  if (nl >= 3) {
+    const size_t stride = std::max<size_t>(1, nl / 4096);
+    for (size_t i = 0; i < nl; i += stride) {
+      const auto& p = package.landmarks[i].position;
+      samples.emplace_back(p[0], p[1], p[2]);
+    }
+  } else {
+    for (double x : {-50.0, 0.0, 50.0}) {
+      for (double y : {-50.0, 0.0, 50.0}) samples.emplace_back(x, y, 0.0);
+    }
+  }
+  // Least squares of world = A [x y 1]^T, centred for conditioning.
+  Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+  for (const auto& p : samples) mean += p.head<2>();
+  mean /= static_cast<double>(samples.size());
+  Eigen::MatrixXd a(samples.size(), 3);
+  Eigen::MatrixXd b(samples.size(), 2);
+  for (size_t i = 0; i < samples.size(); ++i) {
+    a.row(i) << samples[i].x() - mean.x(), samples[i].y() - mean.y(), 1.0;
+    b.row(i) = world_of(samples[i]).transpose();
+  }
+  const Eigen::MatrixXd sol = a.colPivHouseholderQr().solve(b);  // 3 x 2.
+  if (!sol.allFinite()) {
+    return Status::InvalidArgument("the package's landmarks do not span the x/y plane");
+  }
+  const Eigen::MatrixXd residual = a * sol - b;
+  out.fit_rms_m = std::sqrt(residual.squaredNorm() / static_cast<double>(samples.size()));
+  // Undo the centring: world = L (x - mean) + c = L x + (c - L mean).
+  const Eigen::Matrix2d lin = sol.topRows<2>().transpose();
+  const Eigen::Vector2d off = sol.row(2).transpose() - lin * mean;
+  if (!(std::abs(lin.determinant()) > 1e-12)) {
+    return Status::InvalidArgument("the package's geo frame maps the map plane onto a line");
+  }
+  out.world_from_map = {lin(0, 0), lin(0, 1), off.x(), lin(1, 0), lin(1, 1), off.y()};
+  out.geodetic = true;
+  return out;
+}
+
 Expected<OrbitalCheckReport> CheckOrbital(featuredb::MapPackage* package, const cv::Mat& orbital,
-                                          const MapGeoref& georef,
+                                          const MapGeoref& orbital_georef,
                                           const OrbitalCheckOptions& options,
                                           const MapOrthophoto* ortho) {
   HELIMAP_RETURN_IF_ERROR(options.Check());
@@ -368,6 +527,24 @@ Expected<OrbitalCheckReport> CheckOrbital(featuredb::MapPackage* package, const 
   OrbitalCheckReport report;
   report.roi_width_m = plan.roi_width_m;
   report.roi_height_m = plan.roi_height_m;
+  HELIMAP_ASSIGN_OR_RETURN(report.frame, OrbitalWorldFromMap(*package, orbital_georef));
+  if (report.frame.geodetic) {
+    HLOG(INFO) << "map frame -> orbital frame through geodetic coordinates (affine fit rms "
+               << report.frame.fit_rms_m << " m)";
+  } else if (package->geo_frame.has_geo != orbital_georef.geo_origin.has_value()) {
+    HLOG(WARNING) << "only one of the package and the orbital image is geo-referenced; taking the "
+                     "map frame to be the orbital image's world frame";
+  }
+  // From here on the orbital image is described in the map frame: map_from_pixel =
+  // map_from_world * world_from_pixel, so that everything below works in map metres.
+  MapGeoref georef = orbital_georef;
+  {
+    const auto& m = report.frame.world_from_map;
+    const cv::Matx33d map_from_world =
+        cv::Matx33d(m[0], m[1], m[2], m[3], m[4], m[5], 0, 0, 1).inv();
+    const cv::Matx33d c = map_from_world * GeorefMatrix(orbital_georef);
+    georef.world_from_pixel = {c(0, 0), c(0, 1), c(0, 2), c(1, 0), c(1, 1), c(1, 2)};
+  }
   const cv::Rect orbital_rect(0, 0, orbital.cols, orbital.rows);
   const double gsd = georef.GsdM();
   const cv::Matx33d g = GeorefMatrix(georef);
@@ -395,8 +572,22 @@ Expected<OrbitalCheckReport> CheckOrbital(featuredb::MapPackage* package, const 
         ortho->alpha.empty() ? cv::Mat(ortho->bgr.size(), CV_8U, cv::Scalar(255)) : ortho->alpha;
     supersample = std::clamp(static_cast<int>(std::lround(gsd / ogsd)), 1, 8);
   }
-  // Per cell: the correction applied so far (map-after from map-before), for re-making views.
+  // Per cell: the correction applied so far (map-after from map-before), x/y for re-making
+  // views, and z' = z_scale * z + z_offset for the heights (step 5 re-applies it point-wise).
   std::vector<cv::Matx33d> cell_correction(plan.landmarks.size(), cv::Matx33d::eye());
+  std::vector<std::array<double, 2>> cell_z(plan.landmarks.size(), {1.0, 0.0});
+  // Per cell: it has its own evidence (passed, refined, or inside a refined span).
+  std::vector<char> verified(plan.landmarks.size(), 0);
+  std::vector<int> report_of_cell(plan.landmarks.size(), -1);
+  // The map before the check: step 5 looks for the nearest verified point there.
+  std::vector<Eigen::Vector2d> landmark_xy0(package->landmarks.size());
+  for (size_t i = 0; i < package->landmarks.size(); ++i) {
+    landmark_xy0[i] = {package->landmarks[i].position[0], package->landmarks[i].position[1]};
+  }
+  std::vector<Eigen::Vector2d> image_xy0(package->images.size());
+  for (size_t i = 0; i < package->images.size(); ++i) {
+    image_xy0[i] = CameraCentre(package->images[i]).head<2>();
+  }
 
   // The orbital pixel rect of map box [x0, x1] x [y0, y1].
   auto pixel_rect = [&](double bx0, double by0, double bx1, double by1) {
@@ -450,9 +641,15 @@ Expected<OrbitalCheckReport> CheckOrbital(featuredb::MapPackage* package, const 
     return view;
   };
 
-  auto score_cell = [&](int k) -> Expected<Scored> {
+  // Scores cell k on its grid box, or on map box `box_m` (x0, y0, x1, y1) when given.
+  auto score_cell = [&](int k, const std::array<double, 4>* box_m = nullptr) -> Expected<Scored> {
+    auto box = [&](double grow) {
+      if (box_m == nullptr) return box_of(k, grow);
+      const auto& b = *box_m;
+      return pixel_rect(b[0] - grow, b[1] - grow, b[2] + grow, b[3] + grow);
+    };
     Scored s;
-    const cv::Rect win = box_of(k, options.margin_m) & orbital_rect;
+    const cv::Rect win = box(options.margin_m) & orbital_rect;
     if (win.width < 16 || win.height < 16) {
       s.note = "region outside the orbital image";
       return s;
@@ -472,7 +669,7 @@ Expected<OrbitalCheckReport> CheckOrbital(featuredb::MapPackage* package, const 
     cv::erode(coverage, mask, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(7, 7)));
     // Only the region itself (grown by the feature margin) counts.
     cv::Mat inside(win.size(), CV_8U, cv::Scalar(0));
-    const cv::Rect own = ((box_of(k, options.feature_margin_m) & orbital_rect) - win.tl()) &
+    const cv::Rect own = ((box(options.feature_margin_m) & orbital_rect) - win.tl()) &
                          cv::Rect(0, 0, win.width, win.height);
     inside(own).setTo(255);
     mask &= inside;
@@ -491,10 +688,12 @@ Expected<OrbitalCheckReport> CheckOrbital(featuredb::MapPackage* package, const 
       return s;
     }
     s.scored = true;
-    // The strongest score_features of each set (Detect keeps them sorted by response).
+    // The strongest features of each set that the draws can use (Detect keeps them sorted by
+    // response).
+    const size_t max_draw = static_cast<size_t>(options.score_features);
     auto head = [&](const RegionFeatures& f, std::vector<Eigen::Vector2d>* p,
                     std::vector<double>* w) {
-      const size_t n = std::min(f.points.size(), static_cast<size_t>(options.score_features));
+      const size_t n = std::min(f.points.size(), max_draw);
       p->assign(f.points.begin(), f.points.begin() + n);
       w->assign(f.strength.begin(), f.strength.begin() + n);
     };
@@ -502,7 +701,8 @@ Expected<OrbitalCheckReport> CheckOrbital(featuredb::MapPackage* package, const 
     std::vector<double> wm, wo;
     head(s.map, &pm, &wm);
     head(s.orbital, &po, &wo);
-    s.score = MstSimilarity(pm, wm, po, wo, options.edge_tolerance_px);
+    s.score = MedianMstSimilarity(pm, wm, po, wo, options.edge_tolerance_px, options.score_features,
+                                  options.score_draws, options.score_spread);
     return s;
   };
 
@@ -541,12 +741,117 @@ Expected<OrbitalCheckReport> CheckOrbital(featuredb::MapPackage* package, const 
     return SimilarityFromMatrix(m3);
   };
 
+  // Step 5 (header): the points of cells without evidence of their own take the correction of
+  // the nearest verified landmark, nearest in the map before the check.
+  auto propagate = [&]() -> Status {
+    auto is_identity = [](const cv::Matx33d& m) { return m == cv::Matx33d::eye(); };
+    std::vector<Eigen::Vector2d> sources;
+    std::vector<int> source_cell;
+    bool any_correction = false;
+    for (size_t k = 0; k < plan.landmarks.size(); ++k) {
+      if (!verified[k]) continue;
+      any_correction = any_correction || !is_identity(cell_correction[k]);
+      for (int i : plan.landmarks[k]) {
+        sources.push_back(landmark_xy0[i]);
+        source_cell.push_back(static_cast<int>(k));
+      }
+    }
+    if (!any_correction) return Status::Ok();  // Nothing but identities to extend.
+    const NearestPointGrid grid(sources, landmark_xy0, image_xy0);
+    for (int k : plan.order) {
+      const int ri = report_of_cell[k];
+      if (verified[k] || ri < 0) continue;
+      RegionReport& rr = report.regions[ri];
+      std::map<int, std::pair<std::vector<int>, std::vector<int>>> by_source;  // imgs, lms.
+      for (int i : plan.landmarks[k]) {
+        const int c = source_cell[grid.Nearest(landmark_xy0[i])];
+        if (!is_identity(cell_correction[c])) by_source[c].second.push_back(i);
+      }
+      for (int i : plan.images[k]) {
+        const int c = source_cell[grid.Nearest(image_xy0[i])];
+        if (!is_identity(cell_correction[c])) by_source[c].first.push_back(i);
+      }
+      if (by_source.empty()) continue;
+      // The strip a region holds may move out of its grid box (back where it belongs): it is
+      // judged on the extent of its landmarks, before and after.
+      auto extent = [&]() {
+        std::array<double, 4> b = {1e300, 1e300, -1e300, -1e300};
+        for (int i : plan.landmarks[k]) {
+          const auto& p = package->landmarks[i].position;
+          b = {std::min(b[0], p[0]), std::min(b[1], p[1]), std::max(b[2], p[0]),
+               std::max(b[3], p[1])};
+        }
+        return b;
+      };
+      const std::array<double, 4> extent_before = extent();
+      std::optional<Scored> before;
+      if (!plan.landmarks[k].empty()) {
+        HELIMAP_ASSIGN_OR_RETURN(before, score_cell(k, &extent_before));
+      }
+      std::vector<std::array<double, 3>> saved_positions;
+      std::vector<featuredb::MapImage> saved_images;
+      for (int i : plan.landmarks[k]) saved_positions.push_back(package->landmarks[i].position);
+      for (int i : plan.images[k]) saved_images.push_back(package->images[i]);
+      int dominant = -1, moved_landmarks = 0, moved_images = 0;
+      size_t most = 0;
+      for (const auto& [c, ps] : by_source) {
+        ApplyCorrectionXyz(SimilarityFromMatrix(cell_correction[c]), cell_z[c][0], cell_z[c][1],
+                           ps.first, ps.second, package);
+        moved_images += static_cast<int>(ps.first.size());
+        moved_landmarks += static_cast<int>(ps.second.size());
+        if (dominant < 0 || ps.second.size() > most) {
+          dominant = c;
+          most = ps.second.size();
+        }
+      }
+      cell_correction[k] = cell_correction[dominant];
+      cell_z[k] = cell_z[dominant];
+      if (before && before->scored) {
+        const std::array<double, 4> extent_after = extent();
+        HELIMAP_ASSIGN_OR_RETURN(Scored again, score_cell(k, &extent_after));
+        HLOG(DEBUG) << "region " << rr.order << ": propagated correction, score on the extent "
+                    << before->score << " -> " << (again.scored ? again.score : -1.0);
+        if (again.scored && again.score < before->score) {
+          for (size_t j = 0; j < plan.landmarks[k].size(); ++j) {
+            package->landmarks[plan.landmarks[k][j]].position = saved_positions[j];
+          }
+          for (size_t j = 0; j < plan.images[k].size(); ++j) {
+            package->images[plan.images[k][j]] = saved_images[j];
+          }
+          cell_correction[k] = cv::Matx33d::eye();
+          cell_z[k] = {1.0, 0.0};
+          rr.note += std::string(rr.note.empty() ? "" : "; ") +
+                     "nearest verified correction not kept: score on the landmarks' extent fell";
+          continue;
+        }
+        if (again.scored) {
+          // Reported on the landmarks' extent, before and after.
+          const bool passed_before = rr.passed;
+          if (!rr.scored) ++report.num_scored;
+          rr.scored = true;
+          rr.score_before = before->score;
+          rr.score_after = again.score;
+          rr.passed = again.score >= options.pass_threshold;
+          if (rr.passed && !passed_before) ++report.num_passed;
+          rr.note = "scored on its landmarks' extent";
+        }
+      }
+      rr.propagated = true;
+      rr.propagated_landmarks = moved_landmarks;
+      rr.propagated_images = moved_images;
+      rr.correction = SimilarityFromMatrix(cell_correction[dominant]);
+      ++report.num_propagated;
+    }
+    return Status::Ok();
+  };
+
   int last_passed = -1;  // Position in plan.order of the last region passed or refined.
   std::optional<Similarity2d> last_refinement_px;  // The last accepted correction, orbital px.
   for (size_t pos = 0; pos < plan.order.size(); ++pos) {
     const int k = plan.order[pos];
     RegionReport rr;
     rr.order = static_cast<int>(pos);
+    report_of_cell[k] = static_cast<int>(report.regions.size());
     rr.col = k % plan.cols;
     rr.row = k / plan.cols;
     rr.box_m = {plan.origin_x_m + rr.col * plan.roi_width_m,
@@ -598,16 +903,23 @@ Expected<OrbitalCheckReport> CheckOrbital(featuredb::MapPackage* package, const 
       for (int i : lms) saved_positions.push_back(package->landmarks[i].position);
       for (int i : imgs) saved_images.push_back(package->images[i]);
       const std::vector<cv::Matx33d> saved_corrections = cell_correction;
+      const std::vector<std::array<double, 2>> saved_z = cell_z;
       auto undo = [&]() {
         for (size_t i = 0; i < lms.size(); ++i) {
           package->landmarks[lms[i]].position = saved_positions[i];
         }
         for (size_t i = 0; i < imgs.size(); ++i) package->images[imgs[i]] = saved_images[i];
         cell_correction = saved_corrections;
+        cell_z = saved_z;
       };
       auto apply = [&](const cv::Matx33d& c_map) {
-        ApplyCorrection(SimilarityFromMatrix(c_map), z_ref, imgs, lms, package);
-        for (int kk : cells) cell_correction[kk] = c_map * cell_correction[kk];
+        const Similarity2d c = SimilarityFromMatrix(c_map);
+        ApplyCorrection(c, z_ref, imgs, lms, package);
+        for (int kk : cells) {
+          cell_correction[kk] = c_map * cell_correction[kk];
+          // z'' = s (a z + b) + (1 - s) z_ref.
+          cell_z[kk] = {c.scale * cell_z[kk][0], c.scale * cell_z[kk][1] + (1 - c.scale) * z_ref};
+        }
       };
       const Eigen::Vector2d centre(0.5 * (rr.box_m[0] + rr.box_m[2]),
                                    0.5 * (rr.box_m[1] + rr.box_m[3]));
@@ -649,6 +961,7 @@ Expected<OrbitalCheckReport> CheckOrbital(featuredb::MapPackage* package, const 
         rr.refined = true;
         rr.correction = SimilarityFromMatrix(c_map);
         rr.regions_corrected = static_cast<int>(cells.size());
+        for (int kk : cells) verified[kk] = 1;
         ++report.num_refined;
         rr.score_after = best_score;
         rr.passed = best_score >= options.pass_threshold;
@@ -658,7 +971,11 @@ Expected<OrbitalCheckReport> CheckOrbital(featuredb::MapPackage* package, const 
     // The next correction reaches back to the last region that passed or was refined (the
     // paper's "since the last executed orbital refinement"), never re-correcting a region.
     if (rr.passed || rr.refined) last_passed = static_cast<int>(pos);
+    if (rr.passed) verified[k] = 1;
     report.regions.push_back(rr);
+  }
+  if (options.refine && options.propagate) {
+    HELIMAP_RETURN_IF_ERROR(propagate());
   }
   return report;
 }
@@ -667,24 +984,33 @@ std::string FormatReport(const OrbitalCheckReport& report) {
   std::string out;
   char buf[400];
   std::snprintf(buf, sizeof(buf),
-                "regions of %.2f x %.2f m; scored %d, passed %d, refined %d\n"
+                "regions of %.2f x %.2f m; scored %d, passed %d, refined %d, propagated %d\n"
                 "order cell   landmarks feat(map/orb) before  after refined passed  correction "
                 "(dx_m, dy_m, rot_deg, scale)\n",
                 report.roi_width_m, report.roi_height_m, report.num_scored, report.num_passed,
-                report.num_refined);
+                report.num_refined, report.num_propagated);
+  out = report.frame.geodetic ? "map frame -> orbital frame through geodetic coordinates\n" : "";
   out += buf;
   for (const RegionReport& r : report.regions) {
     std::snprintf(buf, sizeof(buf), "%5d %2d,%-2d %9d %6d/%-6d %6.3f %6.3f %7s %6s  ", r.order,
                   r.col, r.row, r.num_landmarks, r.map_features, r.orbital_features, r.score_before,
-                  r.score_after, r.refined ? "yes" : "no", r.passed ? "yes" : "no");
+                  r.score_after, r.refined ? "yes" : (r.propagated ? "prop" : "no"),
+                  r.passed ? "yes" : "no");
     out += buf;
     if (r.refined) {
       std::snprintf(buf, sizeof(buf), "(%.3f, %.3f, %.3f, %.4f) over %d region(s)",
                     r.correction.t.x(), r.correction.t.y(), r.correction.angle_rad * 180.0 / M_PI,
                     r.correction.scale, r.regions_corrected);
       out += buf;
+    } else if (r.propagated) {
+      std::snprintf(buf, sizeof(buf),
+                    "(%.3f, %.3f, %.3f, %.4f) from the nearest verified regions, %d landmarks, "
+                    "%d images",
+                    r.correction.t.x(), r.correction.t.y(), r.correction.angle_rad * 180.0 / M_PI,
+                    r.correction.scale, r.propagated_landmarks, r.propagated_images);
+      out += buf;
     }
-    if (!r.note.empty()) out += (r.refined ? "; " : "") + r.note;
+    if (!r.note.empty()) out += (r.refined || r.propagated ? "; " : "") + r.note;
     out += "\n";
   }
   return out;

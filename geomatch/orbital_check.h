@@ -26,9 +26,23 @@
 //      (the paper's "since the last executed orbital refinement"), the region's view is re-made
 //      (the orthophoto warped by the correction) and scored again. A refinement that does not
 //      raise the score is undone and reported.
-// Frames: the map frame is taken to be the orbital image's world frame (x east, y north; a map
-// built with geo-registration, or the simulator's world). The orbital image's geo-reference is
-// its world_from_pixel affine (georef.h).
+//   5. Regions the check could not verify on their own evidence (not scored, or failing and not
+//      improved by ICP) and that no correction reached take, point by point, the correction of
+//      the nearest landmark of a verified region (passed, refined, or inside a refined span),
+//      nearest in the map as it was before the check: a piecewise-constant extension of the
+//      verified corrections (a Voronoi partition of the map by verified landmarks). Drift is
+//      spatially coherent, so a strip that the drift pushed past a grid line (too narrow to be
+//      scored) belongs with the region it was pushed out of; taking the nearest verified
+//      correction rather than blending neighbouring corrections keeps a step (the start of a
+//      drifted segment) a step. A region that was scored keeps the propagated correction only
+//      when its score does not fall.
+// Frames: the orbital image's geo-reference is its world_from_pixel affine (georef.h). When the
+// package is geo-registered (featuredb::GeoFrame has_geo: ENU origin + enu_from_map similarity)
+// and the orbital georef has a geo_origin, map points are taken to the orbital world frame through
+// geodetic coordinates (map -> package ENU -> lat/lon/h -> orbital ENU); the check uses the x/y
+// affine fitted to that mapping over the landmarks (OrbitalWorldFromMap). Otherwise the map frame
+// is taken to be the orbital image's world frame (x east, y north; e.g. the simulator's world).
+// Corrections are reported and applied in the package's map frame either way.
 #pragma once
 
 #include <array>
@@ -54,15 +68,22 @@ struct OrbitalCheckOptions {
   // Shared-edge fraction at or above which a region passes. Measured on simulated maps: aligned
   // regions 0.25-0.5, regions off by 1 m 0.0-0.07 (docs/geomatch.md).
   double pass_threshold = 0.2;
-  int min_features = 8;              // Fewer features (either set) leave a region unscored; >= 3.
-  int min_landmarks = 50;            // Regions with fewer landmarks are skipped; >= 1.
-  double margin_m = 1.5;             // Render / orbital window beyond the region, metres; >= 0.
-  double feature_margin_m = 0.3;     // Features count up to this far outside the region, m; >= 0.
-  double orbital_psf_px = 0.6;       // Gaussian PSF applied to the orthophoto view, orbital px.
-  int score_features = 100;          // Strongest features per set entering the MST score; >= 3.
-  double landmark_reach_m = 0.5;     // With an orthophoto: view used this near landmarks, m; > 0.
-  double min_coverage = 0.4;         // Share of the region the view must cover to be scored.
-  bool refine = true;                // Refine failing regions (false: score only).
+  int min_features = 8;           // Fewer features (either set) leave a region unscored; >= 3.
+  int min_landmarks = 50;         // Regions with fewer landmarks are skipped; >= 1.
+  double margin_m = 1.5;          // Render / orbital window beyond the region, metres; >= 0.
+  double feature_margin_m = 0.3;  // Features count up to this far outside the region, m; >= 0.
+  double orbital_psf_px = 0.6;    // Gaussian PSF applied to the orthophoto view, orbital px.
+  int score_features = 100;       // Strongest features per set entering the MST score; >= 3.
+  // The score is the median over score_draws MST scores of the strongest n features, n spread
+  // over [1 - score_spread, 1] * min(score_features, map features, orbital features)
+  // (graph_match.h MedianMstSimilarity); 1 draw = one MST score of score_features.
+  int score_draws = 9;            // Draws of the median score; >= 1.
+  double score_spread = 0.4;      // Relative spread of the draws' feature counts; in [0, 0.9].
+  double landmark_reach_m = 0.5;  // With an orthophoto: view used this near landmarks, m; > 0.
+  double min_coverage = 0.4;      // Share of the region the view must cover to be scored.
+  bool refine = true;             // Refine failing regions (false: score only).
+  // Extend verified corrections to the regions left without one (step 5 above; needs refine).
+  bool propagate = true;
   double ransac_threshold_px = 3.0;  // Initial-alignment RANSAC threshold, orbital pixels; > 0.
   int min_ransac_inliers = 6;        // Fewer: start ICP from the identity; >= 3.
   IcpOptions icp = DefaultIcp();     // Robust ICP, in orbital pixels.
@@ -97,14 +118,37 @@ struct RegionReport {
   bool passed = false;        // Final score >= pass_threshold.
   Similarity2d correction;    // Applied correction, map frame (metres); identity when none.
   int regions_corrected = 0;  // Regions the correction was applied to (since the last pass).
-  std::string note;           // Why a region was skipped or a refinement rejected.
+  // Step 5: the region took the corrections of the nearest verified regions (correction holds
+  // the one applied to most of its landmarks); counts of the points moved.
+  bool propagated = false;
+  int propagated_landmarks = 0;
+  int propagated_images = 0;
+  std::string note;  // Why a region was skipped or a refinement rejected.
+};
+
+// How the package's map frame relates to the orbital image's world frame (x/y).
+struct MapToOrbitalFrame {
+  // world_x = a*x + b*y + c, world_y = d*x + e*y + f for map point (x, y).
+  std::array<double, 6> world_from_map = {1, 0, 0, 0, 1, 0};
+  bool geodetic = false;   // True: fitted through geodetic coordinates; false: identity.
+  double fit_rms_m = 0.0;  // RMS residual of the affine fit over the landmarks, metres.
 };
 
 struct OrbitalCheckReport {
   double roi_width_m = 0.0, roi_height_m = 0.0;  // Region size used.
+  MapToOrbitalFrame frame;                       // Map frame -> orbital world frame used.
   std::vector<RegionReport> regions;             // In visiting order.
-  int num_scored = 0, num_passed = 0, num_refined = 0;
+  int num_scored = 0, num_passed = 0, num_refined = 0, num_propagated = 0;
 };
+
+// The map -> orbital world mapping used by CheckOrbital(): when package.geo_frame.has_geo and
+// orbital.geo_origin are both set, the least-squares x/y affine of the exact chain map -> package
+// ENU (enu_from_map) -> geodetic (GeodeticFromEnu at the package origin) -> orbital ENU
+// (EnuFromGeodetic at the orbital origin), fitted over the landmarks (their own heights; up to
+// 4096 of them, evenly strided); identity otherwise. InvalidArgument for an invalid GeoFrame or a
+// geo origin on another ellipsoid (different a or f).
+Expected<MapToOrbitalFrame> OrbitalWorldFromMap(const featuredb::MapPackage& package,
+                                                const MapGeoref& orbital);
 
 // A north-up orthophoto of the map (the tiler's orthomosaic or the mosaic of a tiled package's
 // ortho patches), in the map frame of the package it belongs to.
