@@ -7,6 +7,7 @@
 #include <map>
 #include <mutex>
 #include <opencv2/imgproc.hpp>
+#include <random>
 
 #include "base/logging.h"
 #include "featuredb/package_reader.h"
@@ -81,9 +82,112 @@ static Expected<cv::Mat> ApplyQueryContrast(const cv::Mat& image, const QueryOpt
   return out;
 }
 
+Status GroundRansacOptions::Check() const {
+  if (max_iterations < 1) return Status::InvalidArgument("GroundRansacOptions.max_iterations >= 1");
+  if (!(inlier_m > 0.0)) return Status::InvalidArgument("GroundRansacOptions.inlier_m > 0");
+  if (min_inliers < 3) return Status::InvalidArgument("GroundRansacOptions.min_inliers >= 3");
+  if (!(min_margin >= 1.0)) return Status::InvalidArgument("GroundRansacOptions.min_margin >= 1");
+  if (!(min_separation_m > 0.0)) {
+    return Status::InvalidArgument("GroundRansacOptions.min_separation_m > 0");
+  }
+  return Status::Ok();
+}
+
+namespace {
+
+// world = R(theta) body + t.
+struct Rigid2 {
+  double theta = 0.0;
+  Eigen::Vector2d t = Eigen::Vector2d::Zero();
+  Eigen::Vector2d operator*(const Eigen::Vector2d& b) const {
+    const double c = std::cos(theta), s = std::sin(theta);
+    return Eigen::Vector2d(c * b.x() - s * b.y(), s * b.x() + c * b.y()) + t;
+  }
+};
+
+// Least-squares 2-D rigid transform of body points onto world points (Umeyama without scale).
+Rigid2 FitRigid2(const std::vector<Eigen::Vector2d>& body,
+                 const std::vector<Eigen::Vector2d>& world, const std::vector<int>& idx) {
+  Eigen::Vector2d mb = Eigen::Vector2d::Zero(), mw = Eigen::Vector2d::Zero();
+  for (int i : idx) mb += body[i], mw += world[i];
+  mb /= static_cast<double>(idx.size());
+  mw /= static_cast<double>(idx.size());
+  double sxx = 0.0, sxy = 0.0;
+  for (int i : idx) {
+    const Eigen::Vector2d a = body[i] - mb, b = world[i] - mw;
+    sxx += a.dot(b);
+    sxy += a.x() * b.y() - a.y() * b.x();
+  }
+  Rigid2 r;
+  r.theta = std::atan2(sxy, sxx);
+  r.t = mw - Rigid2{r.theta, Eigen::Vector2d::Zero()} * mb;
+  return r;
+}
+
+// 2-point RANSAC of the rover pose over putative (body ground point, landmark xy) pairs; `query`
+// groups the pairs of one query feature (counted once). Returns the inlier count (0: none).
+int GroundRansac(const std::vector<Eigen::Vector2d>& body,
+                 const std::vector<Eigen::Vector2d>& world, const std::vector<int>& query,
+                 const GroundRansacOptions& o, Rigid2* pose) {
+  const int n = static_cast<int>(body.size());
+  if (n < o.min_inliers) return 0;
+  std::mt19937_64 rng(12345);
+  std::uniform_int_distribution<int> pick(0, n - 1);
+  const double thr2 = o.inlier_m * o.inlier_m;
+  auto count = [&](const Rigid2& r, std::vector<int>* inliers) {
+    int c = 0, last_query = -1;
+    for (int i = 0; i < n; ++i) {
+      if ((r * body[i] - world[i]).squaredNorm() > thr2) continue;
+      if (query[i] == last_query) continue;
+      last_query = query[i];
+      ++c;
+      if (inliers) inliers->push_back(i);
+    }
+    return c;
+  };
+  struct Hyp {
+    int inliers;
+    Rigid2 pose;
+  };
+  std::vector<Hyp> best;  // Good hypotheses, for the margin test.
+  int best_count = 0;
+  Rigid2 best_pose;
+  for (int it = 0; it < o.max_iterations; ++it) {
+    const int a = pick(rng), b = pick(rng);
+    if (query[a] == query[b]) continue;
+    const Eigen::Vector2d db = body[b] - body[a], dw = world[b] - world[a];
+    const double lb = db.norm(), lw = dw.norm();
+    if (lb < 0.2 || std::abs(lb - lw) > 2.0 * o.inlier_m) continue;
+    Rigid2 r;
+    r.theta = std::atan2(dw.y(), dw.x()) - std::atan2(db.y(), db.x());
+    r.t = world[a] - Rigid2{r.theta, Eigen::Vector2d::Zero()} * body[a];
+    const int c = count(r, nullptr);
+    if (c >= std::max(3, o.min_inliers / 2)) best.push_back({c, r});
+    if (c > best_count) best_count = c, best_pose = r;
+  }
+  if (best_count < o.min_inliers) return 0;
+  std::vector<int> inliers;
+  count(best_pose, &inliers);
+  Rigid2 refined = FitRigid2(body, world, inliers);
+  inliers.clear();
+  const int c = count(refined, &inliers);
+  if (c < o.min_inliers) return 0;
+  // The best rival pose far from this one.
+  int rival = 0;
+  for (const Hyp& h : best) {
+    if ((h.pose.t - refined.t).norm() > o.min_separation_m) rival = std::max(rival, h.inliers);
+  }
+  if (static_cast<double>(c) < o.min_margin * rival) return 0;
+  *pose = FitRigid2(body, world, inliers);
+  return c;
+}
+
+}  // namespace
+
 Status LocalizerOptions::Check() const {
   HELIMAP_RETURN_IF_ERROR(matcher.Check());
   HELIMAP_RETURN_IF_ERROR(query.Check());
+  HELIMAP_RETURN_IF_ERROR(ground_ransac.Check());
   HELIMAP_RETURN_IF_ERROR(similarity.Check());
   HELIMAP_RETURN_IF_ERROR(pnp.Check());
   HELIMAP_RETURN_IF_ERROR(mount.Check());
@@ -607,6 +711,7 @@ Expected<LocalizationResult> Localizer::LocalizeImage(const cv::Mat& image,
   for (size_t q = 0; q < best.size(); ++q) {
     if (!std::isfinite(best[q].first)) continue;
     matched_queries.push_back(static_cast<int>(q));
+    result.matches.push_back({qf.keypoints[q].pt, best[q].second, best[q].first});
     const uint32_t li = best[q].second;
     HELIMAP_ASSIGN_OR_RETURN(auto track, m.reader.LandmarkTrack(li));
     for (const featuredb::TrackElement& te : track) {
@@ -727,6 +832,30 @@ Expected<LocalizationResult> Localizer::LocalizeImage(const cv::Mat& image,
                               &result.rover_pose_covariance);
       result.rover_pose = pose;
       result.pnp = std::move(pnp);
+    }
+  }
+  // The ratio-free ground-plane fallback, when PnP gave nothing.
+  if (o.ground_ransac.enabled && bev && !result.rover_pose) {
+    std::vector<Eigen::Vector2d> body, world;
+    std::vector<int> owner;
+    for (size_t q = 0; q < cands.size(); ++q) {
+      const cv::Point2f p = qf.keypoints[q].pt;
+      const Eigen::Vector2d g = bev->GroundOfPixel(p.x, p.y);
+      for (const TileCandidate& c : cands[q]) {
+        const auto& l = m.landmarks[c.landmark];
+        body.push_back(g);
+        world.emplace_back(l.position[0], l.position[1]);
+        owner.push_back(static_cast<int>(q));
+      }
+    }
+    Rigid2 pose;
+    const int inliers = GroundRansac(body, world, owner, o.ground_ransac, &pose);
+    if (inliers > 0) {
+      result.ground_ransac_inliers = inliers;
+      result.rover_pose = Pose2{pose.t.x(), pose.t.y(), WrapAngle(pose.theta)};
+      // About inlier_m / sqrt(n) in position and inlier_m / (sqrt(n) * 1 m) in heading.
+      const double sp = o.ground_ransac.inlier_m / std::sqrt(static_cast<double>(inliers));
+      result.rover_pose_covariance = Eigen::Vector3d(sp * sp, sp * sp, sp * sp).asDiagonal();
     }
   }
   result.timings.pnp_ms = MsSince(t0);

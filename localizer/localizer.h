@@ -57,10 +57,30 @@ struct QueryOptions {
   Status Check() const;
 };
 
+// A rover-side fallback for queries whose matches are too few and too wrong for per-image RANSAC
+// (e.g. a strong change of sun direction between the map flight and the traverse): with the
+// bird's-eye view every query feature has a known ground point in the body frame, and the scale
+// between the body frame and the map is 1, so the rover pose (x, y, heading) is a 2-D rigid
+// transform between query ground points and the matched landmarks' (x, y). It is estimated by a
+// 2-point RANSAC over the nearest landmark of every query feature, without the ratio test (the
+// correct matches are then still there, at a few per cent), and used as the pose when PnP has none.
+struct GroundRansacOptions {
+  bool enabled = true;         // Run it (bird's-eye mode only, when PnP has no pose).
+  int max_iterations = 20000;  // 2-point samples.
+  double inlier_m = 0.1;       // Inlier distance on the ground, metres (> 0).
+  int min_inliers = 10;        // Fewer: no pose.
+  // The pose is accepted only when its inlier count beats the best pose at least
+  // min_separation_m away by this factor (repetitive ground gives several near-equal poses).
+  double min_margin = 1.5;
+  double min_separation_m = 0.5;  // See min_margin, metres.
+  Status Check() const;
+};
+
 struct LocalizerOptions {
-  features::MatcherOptions matcher;  // Search and ratio test (ratio 0.8 by default); the ratio
-                                     // test runs across all searched tiles; no cross check.
-  QueryOptions query;                // Rover-side query detection (defaults: the package's).
+  features::MatcherOptions matcher;   // Search and ratio test (ratio 0.8 by default); the ratio
+                                      // test runs across all searched tiles; no cross check.
+  QueryOptions query;                 // Rover-side query detection (defaults: the package's).
+  GroundRansacOptions ground_ransac;  // Ratio-free ground-plane pose fallback.
   ImageSimilarityScorer::Options similarity;  // Per-image RANSAC and weak-match rejection.
   PnpOptions pnp;                             // Metric pose.
   bool estimate_pose = true;                  // Run PnP (step 8).
@@ -108,11 +128,19 @@ struct LocalizationTimings {
   double extract_ms = 0, match_ms = 0, score_ms = 0, pnp_ms = 0, total_ms = 0;
 };
 
+// One query feature matched to a landmark (after the ratio test).
+struct QueryMatch {
+  cv::Point2f query_px;         // In the query image (its bird's-eye warp when birds_eye).
+  uint32_t landmark_index = 0;  // Package landmark index.
+  float distance = 0.0f;        // Descriptor distance (common units across tiles).
+};
+
 struct LocalizationResult {
   bool localized = false;  // At least one map image passed weak-match rejection.
   std::string message;     // Why not, when !localized.
   int num_query_features = 0;
-  int num_matches = 0;  // Query -> landmark matches after the ratio test.
+  int num_matches = 0;              // Query -> landmark matches after the ratio test.
+  std::vector<QueryMatch> matches;  // Those matches, by query feature index (diagnostics).
   int num_tiles_searched = 0;
   // Of them, tiles searched with what the package stores (its prebuilt index blob, or PQ codes
   // searched by ADC), so with no index build on the rover; and tiles whose search rows are
@@ -121,7 +149,9 @@ struct LocalizationResult {
   int num_tiles_compressed = 0;
   std::vector<CandidateLocation> candidates;  // Sorted by probability, descending.
   std::optional<PnpResult> pnp;               // Set when a PnP pose passed its thresholds.
-  std::optional<Pose2> rover_pose;            // From the PnP pose and the mount.
+  std::optional<Pose2> rover_pose;            // From the PnP pose and the mount, else the
+                                              // ground-plane RANSAC pose when enabled.
+  int ground_ransac_inliers = 0;              // Inliers of the ground-plane pose (0: none).
   Eigen::Matrix3d rover_pose_covariance = Eigen::Matrix3d::Zero();
   LocalizationTimings timings;
 };

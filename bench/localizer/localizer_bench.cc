@@ -4,8 +4,14 @@
 //   bench_localizer accuracy [--work DIR] [--seeds N] [--terrains rich,poor,repetitive]
 //                            [--rover-steps N] [--map-source oracle|mapbuilder --bin DIR] [knobs]
 //   bench_localizer latency --scene DIR --map MAP.hmap            per-query time, peak memory
+//   bench_localizer heading --scene DIR --map MAP.hmap [--verbose]  candidate heading errors, match
+//                            correctness, metric poses, per frame (no filter)
+//   bench_localizer sun [--work DIR] [--suns "AZ,EL;..."] [--seeds N] [--eqs none,luma,clahe]
+//                       [--hessian H --max-features N]           the sun-change table
 // Knobs: --perspective, --sigma M, --heading-sigma RAD, --min-inliers N, --no-pnp, --no-hypotheses,
-// --particles N, --filter-seed N.
+// --particles N, --filter-seed N, --query-contrast none|clahe|lcn, --query-hessian H,
+// --query-max-features N, --max-candidates N, --ransac-px PX, --ratio R, --no-ground-ransac,
+// --ground-inliers N.
 #include <sys/resource.h>
 
 #include <algorithm>
@@ -14,6 +20,7 @@
 #include <cstdio>
 #include <iomanip>
 #include <iostream>
+#include <optional>
 #include <sstream>
 
 #include "base/cli.h"
@@ -51,6 +58,8 @@ void AddKnobs(ArgParser* a) {
   a->AddOption("max-candidates", "strong map images reported", "20");
   a->AddOption("ransac-px", "per-image RANSAC threshold, query pixels", "6");
   a->AddOption("ratio", "ratio-test threshold", "0.8");
+  a->AddFlag("no-ground-ransac", "no ratio-free ground-plane pose fallback when PnP has none");
+  a->AddOption("ground-inliers", "its minimum inliers", "10");
 }
 
 struct Knobs {
@@ -82,6 +91,9 @@ Expected<Knobs> KnobsFrom(const ArgParser& a, const std::string& scene) {
   k.loc.max_candidates = static_cast<int>(mc);
   HELIMAP_ASSIGN_OR_RETURN(k.loc.similarity.ransac_threshold_px, a.GetDouble("ransac-px"));
   HELIMAP_ASSIGN_OR_RETURN(k.loc.matcher.ratio, a.GetDouble("ratio"));
+  k.loc.ground_ransac.enabled = !a.Flag("no-ground-ransac");
+  HELIMAP_ASSIGN_OR_RETURN(long long gi, a.GetInt("ground-inliers"));
+  k.loc.ground_ransac.min_inliers = static_cast<int>(gi);
   k.track.use_hypotheses = !a.Flag("no-hypotheses");
   HELIMAP_ASSIGN_OR_RETURN(long long np, a.GetInt("particles"));
   HELIMAP_ASSIGN_OR_RETURN(long long fs, a.GetInt("filter-seed"));
@@ -484,7 +496,15 @@ int RunHeading(int argc, const char* const* argv) {
   const Eigen::Vector2d look =
       LookPointInBody(*camera, knobs->loc.mount, knobs->loc.look_max_range_m);
   std::vector<double> all_deg, top_deg, look_err_m;
-  int localized = 0;
+  int localized = 0, best_correct = 0, features = 0, matches = 0, correct = 0;
+  int poses = 0, poses_good = 0;
+  const std::vector<Eigen::Vector3d> landmarks = loc->LandmarkPositions();
+  std::optional<BirdsEyeView> bev;
+  if (knobs->loc.birds_eye) {
+    auto v = loc->BirdsEyeFor(*camera);
+    if (!v.ok()) return ExitWithError(kProgram, v.status());
+    bev = *v;
+  }
   const size_t n = std::min(frames->size(), truth->size());
   for (size_t k = 0; k < n; ++k) {
     auto image = ReadImage((*frames)[k]);
@@ -492,12 +512,38 @@ int RunHeading(int argc, const char* const* argv) {
     auto r = loc->LocalizeImage(*image, *camera, nullptr);
     if (!r.ok()) return ExitWithError(kProgram, r.status());
     localized += r->localized ? 1 : 0;
+    features += r->num_query_features;
+    if (r->rover_pose) {
+      ++poses;
+      const Eigen::Vector3d w =
+          align->scale * align->R * Eigen::Vector3d(r->rover_pose->x_m, r->rover_pose->y_m, 0.0) +
+          align->t;
+      const Pose2& tp = (*truth)[k].pose;
+      const double eh =
+          std::abs(WrapAngle(r->rover_pose->heading_rad + align->yaw_rad - tp.heading_rad));
+      poses_good +=
+          (std::hypot(w.x() - tp.x_m, w.y() - tp.y_m) < 0.5 && eh < 5 * kPi / 180) ? 1 : 0;
+    }
+    if (knobs->loc.birds_eye) {
+      // Matches whose landmark lies within 0.25 m of the ground point the query feature sees.
+      const Pose2& tp = (*truth)[k].pose;
+      const double ct = std::cos(tp.heading_rad), st = std::sin(tp.heading_rad);
+      for (const QueryMatch& qm : r->matches) {
+        const Eigen::Vector2d g = bev->GroundOfPixel(qm.query_px.x, qm.query_px.y);
+        const Eigen::Vector3d& lp = landmarks[qm.landmark_index];
+        const Eigen::Vector3d lw = align->scale * align->R * lp + align->t;
+        const double gx = tp.x_m + ct * g.x() - st * g.y(), gy = tp.y_m + st * g.x() + ct * g.y();
+        correct += std::hypot(lw.x() - gx, lw.y() - gy) < 0.25 ? 1 : 0;
+      }
+    }
+    matches += r->num_matches;
     const Pose2& t = (*truth)[k].pose;
     const double lx =
         t.x_m + std::cos(t.heading_rad) * look.x() - std::sin(t.heading_rad) * look.y();
     const double ly =
         t.y_m + std::sin(t.heading_rad) * look.x() + std::cos(t.heading_rad) * look.y();
     double first = NAN;
+    bool first_look = true;
     for (const CandidateLocation& c : r->candidates) {
       if (!c.has_heading) continue;
       const double e =
@@ -509,6 +555,8 @@ int RunHeading(int argc, const char* const* argv) {
               Eigen::Vector3d(c.observed_look_point_m.x(), c.observed_look_point_m.y(), 0.0) +
           align->t;
       look_err_m.push_back(std::hypot(w.x() - lx, w.y() - ly));
+      if (first_look) best_correct += look_err_m.back() < 0.5 ? 1 : 0;
+      first_look = false;
     }
     if (!std::isnan(first)) top_deg.push_back(first);
     if (a.Flag("verbose")) {
@@ -531,7 +579,14 @@ int RunHeading(int argc, const char* const* argv) {
     std::printf("%-34s %5zu %9.2f %9.2f %9.2f %9.2f\n", name, v.size(), mean, v[v.size() / 2],
                 absv[absv.size() / 2], absv[std::min(absv.size() - 1, absv.size() * 95 / 100)]);
   };
-  std::printf("localized %d/%zu frames\n", localized, n);
+  std::printf(
+      "localized %d/%zu frames, best candidate's look point within 0.5 m in %d; mean %.0f query "
+      "features, %.0f matches (%.1f correct: landmark within 0.25 m of the feature's true ground "
+      "point)\n",
+      localized, n, best_correct, features / std::max<double>(1, n),
+      matches / std::max<double>(1, n), correct / std::max<double>(1, n));
+  std::printf("metric pose (PnP or ground RANSAC) in %d frames, %d of them within 0.5 m / 5 deg\n",
+              poses, poses_good);
   std::printf("%-34s %5s %9s %9s %9s %9s\n", "", "n", "mean", "median", "|med|", "|p95|");
   stats(top_deg, "heading error, best candidate (deg)");
   stats(all_deg, "heading error, all candidates (deg)");

@@ -250,6 +250,38 @@ TEST_F(LocalizerTest, CandidateHeadingsFromTheBirdsEyeTransformAreUnbiased) {
   EXPECT_LT(std::abs(sum_deg / n), 0.5);
 }
 
+// The ratio-free ground-plane RANSAC (the fallback for a strong sun change) recovers the rover pose
+// from the bird's-eye ground points alone (PnP off), and a textureless query gives no pose.
+TEST_F(LocalizerTest, GroundPlaneRansacRecoversThePoseWithoutPnp) {
+  LocalizerOptions o;
+  o.mount = CameraMount{2.0, 40.0 * M_PI / 180.0, 0.3};
+  o.estimate_pose = false;
+  o.ground_ransac.enabled = true;
+  auto loc = Localizer::Open(*path_, o);
+  ASSERT_TRUE(loc.ok()) << loc.status().ToString();
+  const CameraIntrinsics cam = Cam();
+  for (double heading_deg : {-120.0, 20.0}) {
+    SCOPED_TRACE(heading_deg);
+    const Pose2 truth{21.0, 17.0, heading_deg * M_PI / 180.0};
+    auto r =
+        loc->LocalizeImage(Render(*texture_, cam, CamFromWorld(truth, 0.0, o.mount)), cam, nullptr);
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    ASSERT_TRUE(r->rover_pose.has_value());
+    EXPECT_FALSE(r->pnp.has_value());
+    EXPECT_GE(r->ground_ransac_inliers, o.ground_ransac.min_inliers);
+    EXPECT_LT(std::hypot(r->rover_pose->x_m - truth.x_m, r->rover_pose->y_m - truth.y_m), 0.1);
+    EXPECT_LT(std::abs(WrapAngle(r->rover_pose->heading_rad - truth.heading_rad)), 0.02);
+  }
+  auto blank = loc->LocalizeImage(cv::Mat(480, 640, CV_8UC1, cv::Scalar(90)), cam, nullptr);
+  ASSERT_TRUE(blank.ok());
+  EXPECT_FALSE(blank->rover_pose.has_value());
+  GroundRansacOptions bad;
+  bad.min_inliers = 2;
+  EXPECT_NE(bad.Check().message().find("min_inliers"), std::string::npos);
+  EXPECT_TRUE(GroundRansacOptions().Check().ok());
+  EXPECT_TRUE(QueryOptions().Check().ok());
+}
+
 TEST_F(LocalizerTest, OpenNamesAMissingOrCorruptFile) {
   auto missing = Localizer::Open("/nonexistent/map.hmap", LocalizerOptions());
   ASSERT_FALSE(missing.ok());
