@@ -88,6 +88,14 @@ nlohmann::json Georef(double a, double b, double c, double d, double e, double f
   return nlohmann::json::array({a, b, c, d, e, f});
 }
 
+// The scene's geodetic origin as scene.json and orbital/orbital.json store it.
+nlohmann::json GeoOriginJson(const GeoOrigin& g) {
+  return {{"ellipsoid", {{"name", g.ellipsoid.name}, {"a", g.ellipsoid.a_m}, {"f", g.ellipsoid.f}}},
+          {"lat", g.lat_deg},
+          {"lon", g.lon_deg},
+          {"alt", g.alt_m}};
+}
+
 }  // namespace
 
 Status SceneOptions::Check() const {
@@ -429,6 +437,9 @@ Expected<SceneSummary> WriteScene(const SceneOptions& options, const std::string
     bj["sun"] = {{"azimuth_deg", o.orbital_sun.azimuth_deg},
                  {"elevation_deg", o.orbital_sun.elevation_deg}};
     bj["world_from_pixel"] = Georef(o.orbital_gsd_m, 0, 0, 0, -o.orbital_gsd_m, h);
+    // Like a GeoTIFF, the orbital image says where on the planet it is (geomatch/georef.h reads
+    // it), so that a geo-registered map can be put into its frame through lat/lon.
+    if (o.geo_tag) bj["geo_origin"] = GeoOriginJson(o.geo_origin);
     HELIMAP_RETURN_IF_ERROR(out.Text("orbital/orbital.json", bj.dump(2) + "\n"));
   }
 
@@ -448,13 +459,7 @@ Expected<SceneSummary> WriteScene(const SceneOptions& options, const std::string
               {"rover", sun_json(o.rover_sun)},
               {"orbital", sun_json(o.orbital_sun)}};
   if (o.geo_tag) {
-    j["geo_origin"] = {{"ellipsoid",
-                        {{"name", o.geo_origin.ellipsoid.name},
-                         {"a", o.geo_origin.ellipsoid.a_m},
-                         {"f", o.geo_origin.ellipsoid.f}}},
-                       {"lat", o.geo_origin.lat_deg},
-                       {"lon", o.geo_origin.lon_deg},
-                       {"alt", o.geo_origin.alt_m}};
+    j["geo_origin"] = GeoOriginJson(o.geo_origin);
     j["gps_sigma_m"] = {{"horizontal", o.gps_sigma_horizontal_m},
                         {"vertical", o.gps_sigma_vertical_m}};
   } else {
