@@ -615,11 +615,11 @@ int RunTable(int argc, const char* const* argv) {
       "\nQueries: %.0f held-out nadir views 640x480 (any heading); map: %s aerial stills; "
       "one core.\n\n",
       nq, a.Get("map-images").c_str());
-  std::printf("| %-44s | %14s | %14s |\n", "", "ours (localizer)", "COLMAP 3.8");
-  std::printf("|%s|%s|%s|\n", std::string(46, '-').c_str(), std::string(16, '-').c_str(),
+  std::printf("| %-52s | %16s | %14s |\n", "", "ours (localizer)", "COLMAP 3.8");
+  std::printf("|%s|%s|%s|\n", std::string(54, '-').c_str(), std::string(18, '-').c_str(),
               std::string(16, '-').c_str());
   auto row = [](const char* name, const std::string& x, const std::string& y) {
-    std::printf("| %-44s | %16s | %14s |\n", name, x.c_str(), y.c_str());
+    std::printf("| %-52s | %16s | %14s |\n", name, x.c_str(), y.c_str());
   };
   auto f = [](const char* fmt, double v) {
     char b[64];
@@ -631,6 +631,7 @@ int RunTable(int argc, const char* const* argv) {
   row("  ours: median CPU ms (first query builds the index)",
       f("%.0f", Median(Column(*ours, "total_cpu_ms"))), "-");
   row("  COLMAP without its map-load overhead, CPU ms", "-", f("%.0f", col_cpu_noload));
+  row("  COLMAP end to end (+ its query extraction), CPU ms", "-", f("%.0f", col_cpu + col_ex_cpu));
   row("feature extraction alone/query, CPU ms", f("%.0f", ours_ex_cpu), f("%.0f", col_ex_cpu));
   row("feature extraction alone/query, wall ms", f("%.0f", ours_ex_wall), f("%.0f", col_ex_wall));
   row("time/query / extraction (CPU)", f("%.2f", ours_cpu / ours_ex_cpu),
@@ -669,8 +670,10 @@ int RunTable(int argc, const char* const* argv) {
       Median(Column(*ours, "features")), Median(Column(*ours, "matches")));
   const double speedup = col_cpu / ours_cpu, speedup_noload = col_cpu_noload / ours_cpu;
   const bool recall_ok = r_ours[0] >= r_col[0] && r_ours[1] >= r_col[1] && r_ours[2] >= r_col[2];
-  std::printf("speed-up (COLMAP / ours, CPU per query): %.1fx (%.1fx without COLMAP's map load)\n",
-              speedup, speedup_noload);
+  std::printf(
+      "speed-up (COLMAP / ours, CPU per query): %.1fx (%.1fx without COLMAP's map load, %.1fx "
+      "with COLMAP's query extraction)\n",
+      speedup, speedup_noload, (col_cpu + col_ex_cpu) / ours_cpu);
   std::printf("goal >= 20x faster at equal or better recall: %s (%.1fx, recall %s)\n",
               speedup >= 20 && recall_ok ? "MET" : "NOT MET", speedup,
               recall_ok ? "equal or better at all three thresholds" : "lower at some threshold");
