@@ -20,28 +20,36 @@ using Options = FeatureExtractor::Options;
 // descriptors were computed by a different version cannot be matched by this build.
 //   1: SURF descriptor with Bay et al.'s / OpenCV's layout (20s window, disjoint 5s cells).
 //   2: SURF descriptor with the M-SURF layout (24s window, overlapping 9s cells; surf.h).
-constexpr const char* kConfigVersion = "2";
+//   3: version 2's descriptors plus the adaptive threshold and upsampling keys ("min_features",
+//      "adaptive_threshold_factor", "adaptive_min_threshold_ratio", "upsample_below_px"). A
+//      version-2 configuration computes the same features as version 3 with those options off,
+//      so it is still read (the keys must then be absent and keep their defaults, which are off).
+constexpr const char* kConfigVersion = "3";
+constexpr int kConfigVersionNumber = 3;
+constexpr int kOldestReadableVersion = 2;
 
 // Which part of the options a key belongs to; shared keys are always required.
 enum class Family { kShared, kSurf, kSift, kOrb, kAkaze };
 
 // One numeric or boolean Options field and how to reach it. Exactly one accessor is set.
+// `since_version` is the first config_version that has the key.
 struct Field {
   const char* key;
   Family family;
   int* (*int_field)(Options*);
   double* (*double_field)(Options*);
   bool* (*bool_field)(Options*);
+  int since_version;
 };
 
-Field Int(const char* key, Family family, int* (*f)(Options*)) {
-  return {key, family, f, nullptr, nullptr};
+Field Int(const char* key, Family family, int* (*f)(Options*), int since_version = 2) {
+  return {key, family, f, nullptr, nullptr, since_version};
 }
-Field Double(const char* key, Family family, double* (*f)(Options*)) {
-  return {key, family, nullptr, f, nullptr};
+Field Double(const char* key, Family family, double* (*f)(Options*), int since_version = 2) {
+  return {key, family, nullptr, f, nullptr, since_version};
 }
 Field Bool(const char* key, Family family, bool* (*f)(Options*)) {
-  return {key, family, nullptr, nullptr, f};
+  return {key, family, nullptr, nullptr, f, 2};
 }
 
 // Every numeric/boolean field, in the order they are written. (type, equalization and selection
@@ -55,6 +63,17 @@ const std::vector<Field>& Fields() {
       Double("clahe.clip_limit", Family::kShared, [](Options* o) { return &o->clahe.clip_limit; }),
       Int("clahe.tile_cols", Family::kShared, [](Options* o) { return &o->clahe.tile_cols; }),
       Int("clahe.tile_rows", Family::kShared, [](Options* o) { return &o->clahe.tile_rows; }),
+      Int(
+          "min_features", Family::kShared, [](Options* o) { return &o->min_features; }, 3),
+      Double(
+          "adaptive_threshold_factor", Family::kShared,
+          [](Options* o) { return &o->adaptive_threshold_factor; }, 3),
+      Double(
+          "adaptive_min_threshold_ratio", Family::kShared,
+          [](Options* o) { return &o->adaptive_min_threshold_ratio; }, 3),
+      Int(
+          "upsample_below_px", Family::kShared, [](Options* o) { return &o->upsample_below_px; },
+          3),
       Double("surf.hessian_threshold", Family::kSurf,
              [](Options* o) { return &o->surf.hessian_threshold; }),
       Int("surf.num_octaves", Family::kSurf, [](Options* o) { return &o->surf.num_octaves; }),
@@ -224,23 +243,29 @@ Expected<FeatureExtractor::Options> FromFeatureConfig(const featuredb::FeatureCo
     options.equalization = *equalization;
   }
   const Family active = ActiveFamily(options.type);
+  // The version decides which keys exist, so it is read before the other keys.
+  int version = 0;
+  for (const auto& [key, value] : config.parameters) {
+    if (key != "config_version") continue;
+    int v = 0;
+    if (!ParseInt(key, value, &v).ok() || v < kOldestReadableVersion || v > kConfigVersionNumber) {
+      return Status::Unsupported(
+          "feature config parameter 'config_version': version '" + value +
+          "', this build reads versions " + std::to_string(kOldestReadableVersion) + " to " +
+          kConfigVersion +
+          " (the map's descriptors differ from what this build computes: rebuild the map with "
+          "this version)");
+    }
+    version = v;
+    break;
+  }
   std::set<std::string> seen;
-  bool have_version = false;
   bool have_selection = false;
   for (const auto& [key, value] : config.parameters) {
     if (!seen.insert(key).second) {
       return Status::InvalidArgument("feature config parameter '" + key + "' appears twice");
     }
-    if (key == "config_version") {
-      if (value != kConfigVersion) {
-        return Status::Unsupported("feature config parameter 'config_version': version '" + value +
-                                   "', this build reads version " + kConfigVersion +
-                                   " (the map's descriptors differ from what this build computes: "
-                                   "rebuild the map with this version)");
-      }
-      have_version = true;
-      continue;
-    }
+    if (key == "config_version") continue;
     if (key == "selection") {
       auto selection = SpatialSelectionFromName(value);
       if (!selection.ok()) {
@@ -256,6 +281,12 @@ Expected<FeatureExtractor::Options> FromFeatureConfig(const featuredb::FeatureCo
     if (it == fields.end()) {
       return Status::InvalidArgument("feature config parameter '" + key + "' is not known");
     }
+    if (version != 0 && version < it->since_version) {
+      return Status::InvalidArgument("feature config parameter '" + key +
+                                     "' is not known in config_version " + std::to_string(version) +
+                                     " (it exists since version " +
+                                     std::to_string(it->since_version) + ")");
+    }
     if (it->int_field != nullptr) {
       HELIMAP_RETURN_IF_ERROR(ParseInt(key, value, it->int_field(&options)));
     } else if (it->double_field != nullptr) {
@@ -264,14 +295,15 @@ Expected<FeatureExtractor::Options> FromFeatureConfig(const featuredb::FeatureCo
       HELIMAP_RETURN_IF_ERROR(ParseBool(key, value, it->bool_field(&options)));
     }
   }
-  if (!have_version) {
+  if (version == 0) {
     return Status::InvalidArgument("feature config parameter 'config_version' is missing");
   }
   if (!have_selection) {
     return Status::InvalidArgument("feature config parameter 'selection' is missing");
   }
   for (const Field& field : Fields()) {
-    if ((field.family == Family::kShared || field.family == active) && !seen.count(field.key)) {
+    if ((field.family == Family::kShared || field.family == active) &&
+        field.since_version <= version && !seen.count(field.key)) {
       return Status::InvalidArgument(std::string("feature config parameter '") + field.key +
                                      "' is missing (required for extractor '" +
                                      FeatureTypeName(options.type) + "')");

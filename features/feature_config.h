@@ -7,17 +7,22 @@
 //   - FeatureConfig.extractor = FeatureTypeName(type) ("surf", "sift", "rootsift", "orb",
 //     "akaze"; parsed case-insensitively), .equalization = EqualizationName(...), .descriptor_type
 //     and .descriptor_dim = DescriptorInfoFor(options);
-//   - parameters, in a fixed order: "config_version" ("2"), the shared fields ("max_features",
-//     "selection", "grid_cols", "grid_rows", "anms_robustness", "clahe.clip_limit",
-//     "clahe.tile_cols", "clahe.tile_rows"), then every field of every family ("surf.*",
-//     "sift.*", "orb.*", "akaze.*", named like the Options members).
+//   - parameters, in a fixed order: "config_version" ("3"), the shared fields ("selection",
+//     "max_features", "grid_cols", "grid_rows", "anms_robustness", "clahe.clip_limit",
+//     "clahe.tile_cols", "clahe.tile_rows", "min_features", "adaptive_threshold_factor",
+//     "adaptive_min_threshold_ratio", "upsample_below_px"), then every field of every family
+//     ("surf.*", "sift.*", "orb.*", "akaze.*", named like the Options members).
+// Version 2 configurations (written before the adaptive threshold and the upsampling existed) are
+// still read: they lack the four version-3 keys, which then keep their defaults (off), and so
+// rebuild exactly the extractor that wrote them. Version 1 (another SURF descriptor layout) and
+// unknown versions are Unsupported ("rebuild the map").
 // Numbers are written so that they read back to the identical value (integers in decimal, doubles
 // with 17 significant digits), booleans as "true"/"false".
 //
 // Reading is strict: an unknown key, a duplicate, a malformed or out-of-range value, a missing
 // shared or active-family key, or a descriptor type/dim that disagrees with the options is an
-// InvalidArgument naming the key. Keys of the other (inactive) families may be absent and then keep
-// their defaults.
+// InvalidArgument naming the key, and so is a version-3 key in a version-2 configuration. Keys of
+// the other (inactive) families may be absent and then keep their defaults.
 #pragma once
 
 #include <string>

@@ -6,6 +6,7 @@
 #include <cstring>
 #include <limits>
 #include <numeric>
+#include <opencv2/imgproc.hpp>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -289,7 +290,30 @@ Status FeatureExtractor::Options::Check() const {
   if (!(anms_robustness > 0.0 && anms_robustness <= 1.0)) {
     return OutOfRange("anms_robustness", "in (0, 1]", anms_robustness);
   }
+  if (min_features < 0) return OutOfRange("min_features", ">= 0", min_features);
+  if (!(adaptive_threshold_factor > 0.0 && adaptive_threshold_factor < 1.0)) {
+    return OutOfRange("adaptive_threshold_factor", "in (0, 1)", adaptive_threshold_factor);
+  }
+  if (!(adaptive_min_threshold_ratio > 0.0 && adaptive_min_threshold_ratio <= 1.0)) {
+    return OutOfRange("adaptive_min_threshold_ratio", "in (0, 1]", adaptive_min_threshold_ratio);
+  }
+  if (upsample_below_px < 0) return OutOfRange("upsample_below_px", ">= 0", upsample_below_px);
   return Status::Ok();
+}
+
+double DetectionThresholdOf(const FeatureExtractor::Options& options) {
+  switch (options.type) {
+    case FeatureType::kSurf:
+      return options.surf.hessian_threshold;
+    case FeatureType::kSift:
+    case FeatureType::kRootSift:
+      return options.sift.contrast_threshold;
+    case FeatureType::kOrb:
+      return options.orb.fast_threshold;
+    case FeatureType::kAkaze:
+      return options.akaze.threshold;
+  }
+  return 0.0;
 }
 
 DescriptorInfo DescriptorInfoFor(const FeatureExtractor::Options& options) {
@@ -412,23 +436,73 @@ Expected<ImageFeatures> FeatureExtractor::Extract(const cv::Mat& image) const {
   HELIMAP_RETURN_IF_ERROR(options_.Check());
   HELIMAP_ASSIGN_OR_RETURN(cv::Mat gray,
                            PreprocessToGray8(image, options_.equalization, options_.clahe));
+  // Lowe's doubling (IJCV 2004, 3.3) for small images. INTER_LINEAR_EXACT is bit-exact on every
+  // platform and SIMD path, which the rover's reproduction of the map's features relies on.
+  const bool upsample =
+      options_.upsample_below_px > 0 && std::max(gray.cols, gray.rows) < options_.upsample_below_px;
+  cv::Mat detect_image = gray;
+  if (upsample) {
+    try {
+      cv::resize(gray, detect_image, cv::Size(2 * gray.cols, 2 * gray.rows), 0, 0,
+                 cv::INTER_LINEAR_EXACT);
+    } catch (const cv::Exception& e) {
+      return Status::Internal(std::string("upsampling before detection failed: ") + e.what());
+    }
+  }
+  // Threshold passes: the configured threshold first, then lower ones while too few points are
+  // found. Each pass is a full detection, so the result is exactly what a single detection at the
+  // final threshold gives (and the rover, with the same options, ends on the same pass).
+  Options pass_options = options_;
+  const double configured = DetectionThresholdOf(options_);
+  const double floor = configured * options_.adaptive_min_threshold_ratio;
+  double threshold = configured;
   ImageFeatures features;
-  features.info = descriptor_info();
-  switch (options_.type) {
-    case FeatureType::kSurf:
-      HELIMAP_RETURN_IF_ERROR(internal::DetectSurf(gray, options_.surf, &features));
-      break;
-    case FeatureType::kSift:
-    case FeatureType::kRootSift:
-      HELIMAP_RETURN_IF_ERROR(internal::DetectSift(
-          gray, options_.sift, options_.type == FeatureType::kRootSift, &features));
-      break;
-    case FeatureType::kOrb:
-      HELIMAP_RETURN_IF_ERROR(internal::DetectOrb(gray, options_.orb, &features));
-      break;
-    case FeatureType::kAkaze:
-      HELIMAP_RETURN_IF_ERROR(internal::DetectAkaze(gray, options_.akaze, &features));
-      break;
+  for (int pass = 1;; ++pass) {
+    ImageFeatures detected;
+    detected.info = descriptor_info();
+    switch (options_.type) {
+      case FeatureType::kSurf:
+        pass_options.surf.hessian_threshold = threshold;
+        HELIMAP_RETURN_IF_ERROR(internal::DetectSurf(detect_image, pass_options.surf, &detected));
+        break;
+      case FeatureType::kSift:
+      case FeatureType::kRootSift:
+        pass_options.sift.contrast_threshold = threshold;
+        HELIMAP_RETURN_IF_ERROR(internal::DetectSift(
+            detect_image, pass_options.sift, options_.type == FeatureType::kRootSift, &detected));
+        break;
+      case FeatureType::kOrb:
+        pass_options.orb.fast_threshold = static_cast<int>(threshold);
+        HELIMAP_RETURN_IF_ERROR(internal::DetectOrb(detect_image, pass_options.orb, &detected));
+        break;
+      case FeatureType::kAkaze:
+        pass_options.akaze.threshold = threshold;
+        HELIMAP_RETURN_IF_ERROR(internal::DetectAkaze(detect_image, pass_options.akaze, &detected));
+        break;
+    }
+    features = std::move(detected);
+    features.detection_threshold = threshold;
+    features.detection_passes = pass;
+    const bool enough = static_cast<int>(features.keypoints.size()) >= options_.min_features;
+    if (options_.min_features == 0 || enough || threshold <= floor) break;
+    double next = std::max(floor, threshold * options_.adaptive_threshold_factor);
+    if (options_.type == FeatureType::kOrb) {
+      // FAST thresholds are whole grey levels, at least 1; a pass that would not change the
+      // integer threshold is the floor.
+      next = std::max(1.0, std::floor(next));
+      if (next >= threshold) break;
+    }
+    threshold = next;
+  }
+  features.detection_scale = upsample ? 2.0 : 1.0;
+  if (upsample) {
+    // Back to input pixels. cv::resize maps output pixel centre u to input (u + 0.5) / 2 - 0.5
+    // (OpenCV's convention: the top-left pixel centre at 0); sizes are diameters, halved.
+    for (cv::KeyPoint& k : features.keypoints) {
+      k.pt.x = (k.pt.x + 0.5f) * 0.5f - 0.5f;
+      k.pt.y = (k.pt.y + 0.5f) * 0.5f - 0.5f;
+      k.size *= 0.5f;
+    }
   }
   const int expected_type = DescriptorMatType(features.info.type);
   if (features.keypoints.empty()) {

@@ -12,10 +12,18 @@
 //   1. contrast equalization (image_preprocessing.h): none, global luma (the flight-video paper's
 //      YCrCb step) or CLAHE, at the input's bit depth;
 //   2. conversion to 8-bit grey (ToGray8);
-//   3. detection and description: the in-house SURF (surf.h; the papers' detector), OpenCV SIFT,
+//   3. optionally, for small images (`upsample_below_px`), a 2x bilinear enlargement, as Lowe's
+//      SIFT does before its first octave (IJCV 2004, section 3.3: doubling the image gives about
+//      four times as many stable keypoints, because the finest scale the detector sees is then
+//      half an input pixel); keypoints are mapped back to input pixels afterwards;
+//   4. detection and description: the in-house SURF (surf.h; the papers' detector), OpenCV SIFT,
 //      RootSIFT (Arandjelovic & Zisserman, CVPR 2012: L1-normalize, then square root, so that the
-//      Euclidean distance compares like the Hellinger kernel), ORB or AKAZE (binary MLDB);
-//   4. sorting by decreasing response with deterministic tie-breaking, then keeping the strongest
+//      Euclidean distance compares like the Hellinger kernel), ORB or AKAZE (binary MLDB). With
+//      `min_features` > 0, an image that gives fewer points at the configured detector threshold
+//      is detected again at a lower threshold (times `adaptive_threshold_factor` per pass, down
+//      to `adaptive_min_threshold_ratio` times the configured one) until it gives enough; the
+//      passes depend only on the pixels and the options, so the rover repeats them exactly;
+//   5. sorting by decreasing response with deterministic tie-breaking, then keeping the strongest
 //      `max_features`, optionally with a spatially even selection: a grid that gives every cell its
 //      share of the budget, or adaptive non-maximal suppression (ANMS, Brown, Szeliski & Winder,
 //      CVPR 2005, section 3: keep the points whose distance to the nearest clearly stronger point
@@ -90,6 +98,13 @@ struct ImageFeatures {
   cv::Mat descriptors;
   // Element type and dimension of `descriptors`.
   DescriptorInfo info;
+  // How the points were detected (figures, not inputs: they follow from the pixels and options).
+  // The detector threshold of the pass whose points these are, in the family's own units
+  // (surf.hessian_threshold, sift.contrast_threshold, orb.fast_threshold or akaze.threshold):
+  // the configured one unless `min_features` lowered it.
+  double detection_threshold = 0.0;
+  int detection_passes = 0;      // Detector runs (1 + threshold reductions); 0 if not extracted.
+  double detection_scale = 1.0;  // Enlargement of the detection image (2 when upsampled).
 };
 
 // Detects keypoints and computes descriptors with a configuration that is stored in the map
@@ -142,6 +157,17 @@ class FeatureExtractor {
     // kAnms: a point suppresses a weaker one only if weaker.response < anms_robustness *
     // stronger.response (Brown et al.'s c_robust); (0, 1].
     double anms_robustness = 0.9;
+    // Adaptive detection threshold: an image with fewer detected points than this (before the
+    // max_features selection) is detected again at a lower threshold; 0 = off; >= 0.
+    int min_features = 0;
+    // Each further pass multiplies the detector threshold by this; (0, 1).
+    double adaptive_threshold_factor = 0.5;
+    // The lowest threshold tried, as a fraction of the configured one (the last pass uses exactly
+    // this floor); (0, 1]. The default allows six halvings.
+    double adaptive_min_threshold_ratio = 1.0 / 64.0;
+    // Images whose longer side is shorter than this (pixels) are enlarged 2x (bilinear) before
+    // detection; keypoint positions and sizes come back in input pixels; 0 = never; >= 0.
+    int upsample_below_px = 0;
 
     // Returns InvalidArgument naming the first field out of range (e.g. "max_features").
     Status Check() const;
@@ -156,11 +182,12 @@ class FeatureExtractor {
   // The element type and dimension of the descriptors this extractor produces.
   DescriptorInfo descriptor_info() const;
 
-  // Equalizes `image` (8/16-bit, grey/BGR/BGRA), converts it to 8-bit grey, detects, describes and
-  // selects features. Keypoints come sorted by decreasing response, ties broken by y, x, size,
-  // angle, octave, class_id and finally the descriptor bytes, so that the output is a pure function
-  // of the pixels and the options. Returns InvalidArgument for unsupported images or bad options,
-  // Internal if OpenCV fails. Thread-safe: Extract() may be called concurrently on one extractor.
+  // Equalizes `image` (8/16-bit, grey/BGR/BGRA), converts it to 8-bit grey, optionally enlarges
+  // it, detects (with the adaptive threshold passes), describes and selects features. Keypoints
+  // come sorted by decreasing response, ties broken by y, x, size, angle, octave, class_id and
+  // finally the descriptor bytes, so that the output is a pure function of the pixels and the
+  // options. Returns InvalidArgument for unsupported images or bad options, Internal if OpenCV
+  // fails. Thread-safe: Extract() may be called concurrently on one extractor.
   Expected<ImageFeatures> Extract(const cv::Mat& image) const;
 
  private:
@@ -169,6 +196,10 @@ class FeatureExtractor {
 
 // Returns the descriptor element type and dimension that `options` produce (no image needed).
 DescriptorInfo DescriptorInfoFor(const FeatureExtractor::Options& options);
+
+// The configured detector threshold of the active family of `options`, in that family's units
+// (see ImageFeatures::detection_threshold).
+double DetectionThresholdOf(const FeatureExtractor::Options& options);
 
 // Reorders `features` by the total order described at FeatureExtractor::Extract() and keeps the
 // `max_features` selected by `selection` in an image of `image_size` (pixels); max_features == 0

@@ -2,6 +2,7 @@
 // the survey stills and the survey video of the same flight must both give a complete map whose
 // camera centres match the simulator's truth after a similarity alignment; the video map must
 // register as completely as the stills and be accurate to a few of its (coarser) pixels.
+// Figures (seed 1): ctest -R mapbuilder/sim_scene -V prints them.
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
@@ -129,9 +130,11 @@ TEST_F(SimScene, StillsAndVideoBothGiveCompleteAccurateMaps) {
   BuildOptions video = DefaultBuildOptions();
   video.video_path = *video_path_;
   video.out_package = *dir_ + "/video.hmap";
-  // The frames have a quarter of the stills' area (256x192): a lower SURF threshold keeps ~260
-  // features per frame (the default 1000 keeps ~200 and doubles the centre error).
-  video.features.surf.hessian_threshold = 200;
+  // The frames have a quarter of the stills' area (256x192). At the default SURF threshold (1000)
+  // they give ~240 features; detecting on 2x enlarged frames (upsample_below_px) and lowering the
+  // threshold until 1500 are found (min_features) gives ~1050 and halves the centre error.
+  video.features.upsample_below_px = 400;
+  video.features.min_features = 1500;
   auto rv = BuildMap(video);
   ASSERT_TRUE(rv.ok()) << rv.status().ToString();
   EXPECT_EQ(rv->georef_method, "gps-sim3");
@@ -140,22 +143,29 @@ TEST_F(SimScene, StillsAndVideoBothGiveCompleteAccurateMaps) {
         return std::to_string(std::stoi(n.substr(6, 6)));  // frame_000012.png -> "12".
       });
 
-  std::printf("stills: %d/%d registered, centres %.4f m RMS, scale %.4f, GPS %.3f m\n",
-              qs.registered, qs.offered, qs.centre_rms_m, qs.scale, rs->gps_rms_horizontal_m);
-  std::printf("video:  %d/%d keyframes registered, centres %.4f m RMS, scale %.4f, GPS %.3f m\n",
-              qv.registered, qv.offered, qv.centre_rms_m, qv.scale, rv->gps_rms_horizontal_m);
+  std::printf(
+      "stills: %d/%d registered, centres %.4f m RMS, reprojection %.3f px, %lld landmarks, "
+      "scale %.4f, GPS %.3f m\n",
+      qs.registered, qs.offered, qs.centre_rms_m, rs->mean_reprojection_error_px, rs->num_landmarks,
+      qs.scale, rs->gps_rms_horizontal_m);
+  std::printf(
+      "video:  %d/%d keyframes registered, centres %.4f m RMS, reprojection %.3f px, %lld "
+      "landmarks, scale %.4f, GPS %.3f m\n",
+      qv.registered, qv.offered, qv.centre_rms_m, rv->mean_reprojection_error_px, rv->num_landmarks,
+      qv.scale, rv->gps_rms_horizontal_m);
   // Stills: all registered, centres to a centimetre at 3.5 m altitude.
   EXPECT_EQ(qs.registered, qs.offered);
   EXPECT_GE(qs.offered, 25);
   EXPECT_LT(qs.centre_rms_m, 0.01);
   EXPECT_LT(rs->mean_reprojection_error_px, 1.0);
-  // Video: enough keyframes, the same registered fraction (at most one keyframe lost), centres
-  // within 5 cm: about 3 pixels of the video's 1.75 cm ground sampling distance (measured: 2.9 cm;
-  // the stills reach ~0.5 pixel, the compressed quarter-size frames ~1.7).
+  // Video: enough keyframes (at 1 frame/s every frame is one), the same registered fraction (at
+  // most one keyframe lost), centres within 3 cm: 1.7 pixels of the video's 1.75 cm ground
+  // sampling distance (measured 2.1 cm, was 3.5 cm before upsampling; the stills reach ~0.6 of
+  // their pixels; the gap is mostly the codec: the same frames rendered losslessly give 1.0 cm).
   EXPECT_GE(qv.offered, 10);
   EXPECT_GE(qv.registered, qv.offered - 1);
-  EXPECT_LT(qv.centre_rms_m, 0.05);
-  EXPECT_LT(rv->mean_reprojection_error_px, 1.0);
+  EXPECT_LT(qv.centre_rms_m, 0.03);
+  EXPECT_LT(rv->mean_reprojection_error_px, 0.8);
   // Both are metric through the GPS (sigma 0.5 m horizontally over a ~4 m survey): scale to 20 %.
   EXPECT_NEAR(qs.scale, 1.0, 0.2);
   EXPECT_NEAR(qv.scale, 1.0, 0.2);
