@@ -44,6 +44,14 @@ int Build(int argc, const char* const* argv) {
   args.AddOption("equalization", "contrast step: none|global_luma|clahe", "global_luma");
   args.AddOption("max-features", "features kept per image",
                  std::to_string(d.features.max_features));
+  args.AddOption("min-features",
+                 "re-detect at a lower threshold while an image gives fewer (0 = off; stored in "
+                 "the package, the rover does the same)",
+                 std::to_string(d.features.min_features));
+  args.AddOption("upsample-below",
+                 "enlarge images whose longer side is under this many pixels 2x before detection "
+                 "(0 = off; stored in the package)",
+                 std::to_string(d.features.upsample_below_px));
   args.AddOption("hessian-threshold", "SURF det(H) threshold (lower: more features)",
                  std::to_string(static_cast<int>(d.features.surf.hessian_threshold)));
   args.AddOption("pairs", "pair selection: auto|exhaustive|sequential|spatial|retrieval", "auto");
@@ -133,6 +141,8 @@ int Build(int argc, const char* const* argv) {
   };
   for (Status s :
        {get_int("max-features", &o.features.max_features),
+        get_int("min-features", &o.features.min_features),
+        get_int("upsample-below", &o.features.upsample_below_px),
         get_double("hessian-threshold", &o.features.surf.hessian_threshold),
         get_int("spatial-neighbors", &o.pairs.spatial_num_neighbors),
         get_int("sequential-overlap", &o.pairs.sequential_overlap),

@@ -60,6 +60,12 @@ BuildOptions DefaultBuildOptions() {
   o.features.surf.hessian_threshold = 1000.0;
   o.features.max_features = 6000;
   o.features.selection = features::SpatialSelection::kGrid;
+  // Images with few blobs at the threshold (low contrast, small video frames) are re-detected at a
+  // lower one (features/feature_extractor.h), and frames under 400 px are enlarged 2x before
+  // detection (the simulator's 256x192 video: 3.5 -> 2.1 cm; stills 5.1 -> 4.2 mm;
+  // docs/mapbuilder.md).
+  o.features.min_features = 1500;
+  o.features.upsample_below_px = 400;
   o.matcher.algorithm = features::MatchAlgorithm::kFlannKdTree;
   o.matcher.ratio_test = true;
   o.matcher.ratio = 0.8;
@@ -383,15 +389,14 @@ cv::Mat CalibrationMatrix(const CameraIntrinsics& c) {
   return k;
 }
 
+// Every option of the extractor, from the same serialization the package stores (so a new option
+// is part of the features stage's hash as soon as the features library stores it).
 std::string FeatureOptionsString(const features::FeatureExtractor::Options& f) {
+  const featuredb::FeatureConfig c = features::ToFeatureConfig(f);
   std::ostringstream s;
-  s << features::FeatureTypeName(f.type) << "|" << features::EqualizationName(f.equalization) << "|"
-    << f.surf.hessian_threshold << "|" << f.surf.num_octaves << "|" << f.surf.num_octave_layers
-    << "|" << f.surf.extended << "|" << f.surf.upright << "|" << f.sift.contrast_threshold << "|"
-    << f.sift.edge_threshold << "|" << f.sift.num_octave_layers << "|" << f.orb.num_candidates
-    << "|" << f.akaze.threshold << "|" << f.max_features << "|"
-    << features::SpatialSelectionName(f.selection) << "|" << f.grid_cols << "x" << f.grid_rows
-    << "|" << f.anms_robustness << "|" << f.clahe.clip_limit;
+  s << c.extractor << "|" << c.equalization << "|" << static_cast<int>(c.descriptor_type) << "|"
+    << c.descriptor_dim;
+  for (const auto& [name, value] : c.parameters) s << "|" << name << "=" << value;
   return s.str();
 }
 

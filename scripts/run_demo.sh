@@ -40,6 +40,13 @@ step "tiler: tiles with prebuilt indices + orthomosaic"
   --ortho "$OUT/ortho"
 "$BIN/featuredb" verify "$OUT/map_tiled.hmap"
 
+step "check: the map against the orbital image (MST + graph edit distance; ICP where they disagree)"
+# Reports per region how well the map's top view agrees with the orbital image and the correction
+# ICP finds (here: the GPS registration's scale and rotation error); the corrected package is
+# written beside the map (re-tile it before use; the traverse below uses the map as built).
+"$BIN/mapbuilder" check-orbital "$OUT/map_tiled.hmap" --orbital "$SCENE/orbital/orbital.png" \
+  --out "$OUT/map_checked.hmap"
+
 step "localizer: rover traverse in the tiled map (particle filter over image similarity)"
 "$BIN/localizer" sequence --map "$OUT/map_tiled.hmap" --camera "$SCENE/rover/cameras.json" \
   --mount "$SCENE/rover/mount.json" --images "$SCENE/rover/images" \
