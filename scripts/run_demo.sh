@@ -38,22 +38,25 @@ step "mapbuilder: aerial stills -> COLMAP -> map package"
 step "tiler: tiles with prebuilt indices + orthomosaic"
 "$BIN/tiler" build "$OUT/map.hmap" --out "$OUT/map_tiled.hmap" --images "$SCENE/aerial/images" \
   --ortho "$OUT/ortho"
-"$BIN/featuredb" verify "$OUT/map_tiled.hmap"
 
 step "check: the map against the orbital image (MST + graph edit distance; ICP where they disagree)"
-# Reports per region how well the map's top view agrees with the orbital image and the correction
-# ICP finds (here: the GPS registration's scale and rotation error); the corrected package is
-# written beside the map (re-tile it before use; the traverse below uses the map as built).
+# Per region: how well the map's top view agrees with the orbital image, and the correction ICP
+# finds where they disagree (on this scene the GPS registration's ~6 % scale and ~4 deg rotation
+# error, which a 4 m survey with 0.5 m GPS noise leaves). The corrected map is tiled again (new
+# tile cores and ortho patches from the corrected poses).
 "$BIN/mapbuilder" check-orbital "$OUT/map_tiled.hmap" --orbital "$SCENE/orbital/orbital.png" \
   --out "$OUT/map_checked.hmap"
+"$BIN/tiler" build "$OUT/map_checked.hmap" --out "$OUT/map_final.hmap" \
+  --images "$SCENE/aerial/images" --ortho "$OUT/ortho"
+"$BIN/featuredb" verify "$OUT/map_final.hmap"
 
-step "localizer: rover traverse in the tiled map (particle filter over image similarity)"
-"$BIN/localizer" sequence --map "$OUT/map_tiled.hmap" --camera "$SCENE/rover/cameras.json" \
+step "localizer: rover traverse in the map (particle filter over image similarity)"
+"$BIN/localizer" sequence --map "$OUT/map_final.hmap" --camera "$SCENE/rover/cameras.json" \
   --mount "$SCENE/rover/mount.json" --images "$SCENE/rover/images" \
   --odometry "$SCENE/rover/odometry.csv" --out "$OUT/track.csv" --plot "$OUT/belief.png"
 
 step "evaluate: track vs ground truth (map frame aligned to the world by its aerial cameras)"
-"$BIN/evaluate" --truth "$SCENE" --estimate "$OUT/track.csv" --map "$OUT/map_tiled.hmap" \
+"$BIN/evaluate" --truth "$SCENE" --estimate "$OUT/track.csv" --map "$OUT/map_final.hmap" \
   --plot "$OUT/track.png" --html "$OUT/report.html"
 
 printf '\nPictures: %s (track over the orthophoto), %s (belief snapshots), %s\n' \
