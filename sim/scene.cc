@@ -283,8 +283,15 @@ Expected<SceneSummary> WriteScene(const SceneOptions& options, const std::string
     std::string final_path = dir + "/aerial/video.mp4";
     std::string tmp_path = dir + "/aerial/.video.tmp-" + std::to_string(getpid()) + ".mp4";
     cv::VideoWriter writer;
-    writer.open(tmp_path, cv::VideoWriter::fourcc('m', 'p', '4', 'v'), fps,
+    // H.264 (libx264 through OpenCV's FFmpeg backend) keeps the fine ground texture that MPEG-4
+    // part 2 at OpenCV's default bit rate smears (docs/mapbuilder.md: the codec cost the video map
+    // ~2.4x); MPEG-4 part 2, then Motion JPEG in an AVI, where no H.264 encoder is built in.
+    writer.open(tmp_path, cv::VideoWriter::fourcc('a', 'v', 'c', '1'), fps,
                 cv::Size(vcam.width, vcam.height));
+    if (!writer.isOpened()) {
+      writer.open(tmp_path, cv::VideoWriter::fourcc('m', 'p', '4', 'v'), fps,
+                  cv::Size(vcam.width, vcam.height));
+    }
     if (!writer.isOpened()) {
       final_path = dir + "/aerial/video.avi";
       tmp_path = dir + "/aerial/.video.tmp-" + std::to_string(getpid()) + ".avi";
