@@ -67,6 +67,10 @@ Status Run(int argc, const char* const* argv, bool* help) {
   args.AddOption("geo-origin", "geodetic origin of the world frame: lat,lon[,alt] (WGS84)");
   args.AddOption("detector", "surf|sift", "surf");
   args.AddOption("hessian", "SURF Hessian threshold", "6000");
+  args.AddOption("min-features",
+                 "adaptive threshold: re-detect at lower thresholds while a frame has fewer "
+                 "features (0 = off, the fixed threshold)",
+                 "0");
   args.AddFlag("no-equalize", "skip the luminance histogram equalization");
   args.AddOption("filter", "match filter: min_distance|ratio", "min_distance");
   args.AddOption("k", "min-distance filter factor: keep d <= k * min distance", "2");
@@ -95,6 +99,10 @@ Status Run(int argc, const char* const* argv, bool* help) {
     return Status::InvalidArgument("--detector must be surf|sift");
   }
   HELIMAP_ASSIGN_OR_RETURN(o.hessian_threshold, args.GetDouble("hessian"));
+  {
+    HELIMAP_ASSIGN_OR_RETURN(long long mf, args.GetInt("min-features"));
+    o.min_features = static_cast<int>(mf);
+  }
   o.equalize = !args.Flag("no-equalize");
   HELIMAP_ASSIGN_OR_RETURN(o.filter, MatchFilterFromName(args.Get("filter")));
   HELIMAP_ASSIGN_OR_RETURN(o.min_distance_factor, args.GetDouble("k"));

@@ -116,6 +116,7 @@ Status TrackerOptions::Check() const {
   }
   if (!(hessian_threshold >= 0.0))
     return OutOfRange("hessian_threshold", ">= 0", hessian_threshold);
+  if (min_features < 0) return OutOfRange("min_features", ">= 0", min_features);
   if (!(map_scale >= 0.25 && map_scale <= 8.0)) {
     return OutOfRange("map_scale", "in [0.25, 8]", map_scale);
   }
@@ -170,6 +171,7 @@ features::FeatureExtractor::Options MapImageTracker::ExtractorOptions(int max_fe
   o.equalization =
       options_.equalize ? features::Equalization::kGlobalLuma : features::Equalization::kNone;
   o.surf.hessian_threshold = options_.hessian_threshold;
+  o.min_features = options_.min_features;
   o.surf.extended = options_.extended_surf;
   o.max_features = max_features;
   return o;

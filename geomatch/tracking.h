@@ -71,8 +71,13 @@ const char* TrackFailureName(TrackFailure failure);
 struct TrackerOptions {
   features::FeatureType detector = features::FeatureType::kSurf;  // kSurf (paper) or kSift.
   double hessian_threshold = 6000.0;  // SURF det(H) threshold, OpenCV units; >= 0.
-  bool extended_surf = false;         // 128-d SURF descriptors instead of 64-d.
-  bool equalize = true;               // Luminance histogram equalization of map and frames.
+  // Adaptive threshold (features::FeatureExtractor::Options::min_features): a frame or map image
+  // giving fewer features at the threshold is re-detected at halved thresholds (down to 1/64) until
+  // it has this many, so that feature-poor terrain still tracks; 0 = off (the paper's fixed
+  // threshold); >= 0.
+  int min_features = 0;
+  bool extended_surf = false;  // 128-d SURF descriptors instead of 64-d.
+  bool equalize = true;        // Luminance histogram equalization of map and frames.
   // Resampling of the map image before detection (e.g. 2 = twice the size, so that blobs smaller
   // than the 9x9 filter of a coarse orbital image are found); positions are reported in the
   // original map pixels; in [0.25, 8].

@@ -83,6 +83,11 @@ int Run(int argc, const char* const* argv) {
   std::vector<Setting> settings;
   const TrackerOptions def;
   settings.push_back({"default (SURF 6000, eq, k=2, ransac 3)", def});
+  for (int mf : {300, 1000}) {
+    TrackerOptions o = def;
+    o.min_features = mf;
+    settings.push_back({"adaptive threshold, min " + std::to_string(mf) + " features", o});
+  }
   {
     TrackerOptions o = def;
     o.detector = features::FeatureType::kSift;
