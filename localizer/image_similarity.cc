@@ -32,6 +32,18 @@ Status ImageSimilarityScorer::Options::Check() const {
   return Status::Ok();
 }
 
+int RansacIterationsForMinInliers(int num_points, int min_inliers, int sample_size,
+                                  double confidence, int max_iterations) {
+  max_iterations = std::max(1, max_iterations);
+  if (num_points <= 0 || min_inliers <= 0 || sample_size <= 0) return max_iterations;
+  const double w = std::min(1.0, static_cast<double>(min_inliers) / num_points);
+  const double all_inliers = std::pow(w, sample_size);  // P(a sample is all inliers).
+  if (all_inliers >= 1.0) return 1;
+  const double n = std::log(1.0 - confidence) / std::log(1.0 - all_inliers);
+  if (!std::isfinite(n) || n >= max_iterations) return max_iterations;
+  return std::max(1, static_cast<int>(std::ceil(n)));
+}
+
 ImageSimilarityScorer::ImageSimilarityScorer(const Options& options) : options_(options) {}
 
 double AverageHausdorffDistance(const std::vector<cv::Point2d>& from,
@@ -39,11 +51,17 @@ double AverageHausdorffDistance(const std::vector<cv::Point2d>& from,
   if (from.empty()) return 0.0;
   if (to.empty()) return std::numeric_limits<double>::infinity();
   // Groups are a few hundred points at most: the quadratic scan is cheaper than building a tree.
+  // Squared distances in the scan (std::hypot guards against overflow at ~10x the cost; pixel
+  // coordinates cannot overflow), one square root per point.
   double sum = 0.0;
   for (const cv::Point2d& f : from) {
     double best = std::numeric_limits<double>::infinity();
-    for (const cv::Point2d& g : to) best = std::min(best, std::hypot(f.x - g.x, f.y - g.y));
-    sum += best;
+    for (const cv::Point2d& g : to) {
+      const double dx = f.x - g.x;
+      const double dy = f.y - g.y;
+      best = std::min(best, dx * dx + dy * dy);
+    }
+    sum += std::sqrt(best);
   }
   return sum / static_cast<double>(from.size());
 }
@@ -70,13 +88,22 @@ SimilarityResult ImageSimilarityScorer::Score(
       }
       std::vector<uchar> mask;
       cv::Mat t;
-      if (options_.model == TransformModel::kHomography) {
-        t = cv::findHomography(map_pts, query_pts, cv::RANSAC, options_.ransac_threshold_px, mask,
-                               options_.ransac_max_iterations, options_.ransac_confidence);
+      const bool homography = options_.model == TransformModel::kHomography;
+      const int iterations = RansacIterationsForMinInliers(
+          s.num_correspondences, options_.min_inliers, homography ? 4 : 3,
+          options_.ransac_confidence, options_.ransac_max_iterations);
+      if (homography) {
+        // OpenCV's USAC (LO-RANSAC with local optimisation) is ~5x faster here than its classic
+        // RANSAC (score step 40 -> 8.5 ms per query on a 435-image map) at the same poses; its
+        // sample checks refuse orientation-reversing homographies, so the classic one serves
+        // reject_mirrored == false.
+        const int method = options_.reject_mirrored ? cv::USAC_FAST : cv::RANSAC;
+        t = cv::findHomography(map_pts, query_pts, method, options_.ransac_threshold_px, mask,
+                               iterations, options_.ransac_confidence);
       } else {
-        cv::Mat a = cv::estimateAffine2D(
-            map_pts, query_pts, mask, cv::RANSAC, options_.ransac_threshold_px,
-            static_cast<size_t>(options_.ransac_max_iterations), options_.ransac_confidence, 10);
+        cv::Mat a =
+            cv::estimateAffine2D(map_pts, query_pts, mask, cv::RANSAC, options_.ransac_threshold_px,
+                                 static_cast<size_t>(iterations), options_.ransac_confidence, 10);
         if (!a.empty()) {
           t = cv::Mat::eye(3, 3, CV_64F);
           a.copyTo(t.rowRange(0, 2));

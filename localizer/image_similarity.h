@@ -93,5 +93,16 @@ class ImageSimilarityScorer {
 double AverageHausdorffDistance(const std::vector<cv::Point2d>& from,
                                 const std::vector<cv::Point2d>& to);
 
+// RANSAC iterations that find, with probability `confidence`, an all-inlier minimal sample of
+// `sample_size` points among `num_points` correspondences of which `min_inliers` are inliers:
+// ceil(log(1 - confidence) / log(1 - (min_inliers / num_points)^sample_size)), clamped to
+// [1, max_iterations]. Score() passes it as RANSAC's iteration limit: only a transform with at
+// least min_inliers inliers can pass weak-match rejection, and once RANSAC has found one its own
+// adaptive stop needs no more iterations than this, so the limit only cuts the search for images
+// that are weak anyway (a map image with 30 correspondences needs 25 iterations instead of up to
+// ransac_max_iterations).
+int RansacIterationsForMinInliers(int num_points, int min_inliers, int sample_size,
+                                  double confidence, int max_iterations);
+
 }  // namespace localizer
 }  // namespace helimap

@@ -134,3 +134,29 @@ TEST(ImageSimilarity, NothingMatchedIsNotLocalized) {
 }  // namespace
 }  // namespace localizer
 }  // namespace helimap
+
+namespace helimap::localizer {
+namespace {
+
+TEST(ImageSimilarity, RansacIterationsBoundedByMinInliers) {
+  // 30 correspondences of which 20 would be inliers: (2/3)^4 = 0.1975 per 4-point sample, so
+  // log(0.005) / log(0.8025) = 24.08 -> 25 iterations.
+  EXPECT_EQ(RansacIterationsForMinInliers(30, 20, 4, 0.995, 2000), 25);
+  // Affine (3-point samples) needs fewer: log(0.005) / log(1 - (2/3)^3) = 15.08 -> 16.
+  EXPECT_EQ(RansacIterationsForMinInliers(30, 20, 3, 0.995, 2000), 16);
+  // Exactly min_inliers points: every sample is all-inlier.
+  EXPECT_EQ(RansacIterationsForMinInliers(20, 20, 4, 0.995, 2000), 1);
+  // Many correspondences: the configured limit.
+  EXPECT_EQ(RansacIterationsForMinInliers(1000, 20, 4, 0.995, 2000), 2000);
+  EXPECT_EQ(RansacIterationsForMinInliers(0, 20, 4, 0.995, 2000), 2000);
+  // Monotone in the number of correspondences.
+  int last = 0;
+  for (int n = 20; n <= 200; ++n) {
+    const int it = RansacIterationsForMinInliers(n, 20, 4, 0.995, 1000000);
+    EXPECT_GE(it, last) << n;
+    last = it;
+  }
+}
+
+}  // namespace
+}  // namespace helimap::localizer
