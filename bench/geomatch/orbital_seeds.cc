@@ -19,14 +19,6 @@
 namespace helimap::geomatch {
 namespace {
 
-Eigen::Vector2d Centre(const featuredb::MapImage& im) {
-  const Eigen::Quaterniond q(im.cam_from_map_q[0], im.cam_from_map_q[1], im.cam_from_map_q[2],
-                             im.cam_from_map_q[3]);
-  return (-(q.conjugate() *
-            Eigen::Vector3d(im.cam_from_map_t[0], im.cam_from_map_t[1], im.cam_from_map_t[2])))
-      .head<2>();
-}
-
 int Run(int argc, const char* const* argv) {
   ArgParser args("orbital_seeds", "Orbital check figures over seeds and orbital resolutions.");
   args.AddOption("seeds", "scene seeds", "1,2,3");
@@ -73,7 +65,8 @@ int Run(int argc, const char* const* argv) {
       const std::vector<int> lms = testing::InjectSegmentDrift(drift, &*m);
       std::vector<int> imgs;
       for (size_t i = 0; i < truth.images.size(); ++i) {
-        if (Centre(truth.images[i]).y() >= drift.y_split_m) imgs.push_back(static_cast<int>(i));
+        if (testing::ImageCentreXy(truth.images[i]).y() >= drift.y_split_m)
+          imgs.push_back(static_cast<int>(i));
       }
       featuredb::MapPackage p = m->package;
       auto plan = PlanRegions(p, o);
@@ -89,24 +82,13 @@ int Run(int argc, const char* const* argv) {
         dbefore = std::max(dbefore, r.score_before);
         dafter = std::min(dafter, r.score_after);
       }
-      double lb = 0, la = 0, cb = 0, ca = 0;
-      for (int i : lms) {
-        auto err = [&](const featuredb::MapPackage& q) {
-          return std::hypot(q.landmarks[i].position[0] - truth.landmarks[i].position[0],
-                            q.landmarks[i].position[1] - truth.landmarks[i].position[1]);
-        };
-        lb += err(m->package);
-        la += err(p);
-      }
-      for (int i : imgs) {
-        cb += (Centre(m->package.images[i]) - Centre(truth.images[i])).norm();
-        ca += (Centre(p.images[i]) - Centre(truth.images[i])).norm();
-      }
+      const testing::DriftRemoval removed =
+          testing::MeasureDriftRemoval(truth, m->package, p, lms, imgs);
       std::printf(
           "%4.0f  %.3f |            %.3f %.3f %7d |              %.3f       %.3f      |"
           "                         %5.1f %%   %5.1f %% | %d\n",
-          seed, gsd, umin, umax, rc->num_refined, dbefore, dafter, 100 * (1 - la / lb),
-          100 * (1 - ca / cb), rd->num_propagated);
+          seed, gsd, umin, umax, rc->num_refined, dbefore, dafter, 100 * removed.landmarks,
+          100 * removed.cameras, rd->num_propagated);
       std::fflush(stdout);
     }
   }

@@ -30,46 +30,6 @@ TEST(OrbitalE2e, OptionsCheckNamesScoreFields) {
   EXPECT_NE(o.Check().message().find("score_spread"), std::string::npos);
 }
 
-Eigen::Vector2d Centre(const featuredb::MapImage& im) {
-  const Eigen::Quaterniond q(im.cam_from_map_q[0], im.cam_from_map_q[1], im.cam_from_map_q[2],
-                             im.cam_from_map_q[3]);
-  return (-(q.conjugate() *
-            Eigen::Vector3d(im.cam_from_map_t[0], im.cam_from_map_t[1], im.cam_from_map_t[2])))
-      .head<2>();
-}
-
-// The share of the drift removed over every landmark and every camera centre of the segment:
-// 1 - sum |corrected - truth| / sum |drifted - truth| (x/y).
-struct Removed {
-  double landmarks = 0.0, cameras = 0.0, mean_drift_m = 0.0;
-};
-Removed DriftRemoved(const featuredb::MapPackage& truth, const featuredb::MapPackage& drifted,
-                     const featuredb::MapPackage& corrected, const std::vector<int>& lms,
-                     const std::vector<int>& imgs) {
-  double lb = 0, la = 0, cb = 0, ca = 0;
-  for (int i : lms) {
-    auto err = [&](const featuredb::MapPackage& q) {
-      return std::hypot(q.landmarks[i].position[0] - truth.landmarks[i].position[0],
-                        q.landmarks[i].position[1] - truth.landmarks[i].position[1]);
-    };
-    lb += err(drifted);
-    la += err(corrected);
-  }
-  for (int i : imgs) {
-    cb += (Centre(drifted.images[i]) - Centre(truth.images[i])).norm();
-    ca += (Centre(corrected.images[i]) - Centre(truth.images[i])).norm();
-  }
-  return {1 - la / lb, 1 - ca / cb, lb / std::max<size_t>(1, lms.size())};
-}
-
-std::vector<int> ImagesNorthOf(const featuredb::MapPackage& p, double y_m) {
-  std::vector<int> out;
-  for (size_t i = 0; i < p.images.size(); ++i) {
-    if (Centre(p.images[i]).y() >= y_m) out.push_back(static_cast<int>(i));
-  }
-  return out;
-}
-
 // Seeds and orbital resolutions over which undrifted regions must pass and drifted ones fail
 // (seed 2 at 8 cm/px had an undrifted region at 0.196 with the single MST score).
 class OrbitalE2eSeeds : public ::testing::TestWithParam<std::pair<int, double>> {};
@@ -95,7 +55,7 @@ TEST_P(OrbitalE2eSeeds, UndriftedPassesDriftedIsFoundAndRemoved) {
   const featuredb::MapPackage truth = m->package;
   const testing::SegmentDrift drift = testing::MakeSegmentDrift(0.5, 3.5, 3.0, 1.02, 1.0, 0.0);
   const std::vector<int> drifted = testing::InjectSegmentDrift(drift, &*m);
-  const std::vector<int> drifted_images = ImagesNorthOf(truth, drift.y_split_m);
+  const std::vector<int> drifted_images = testing::ImagesNorthOf(truth, drift.y_split_m);
   featuredb::MapPackage p = m->package;
   auto plan = PlanRegions(p, o);
   ASSERT_TRUE(plan.ok());
@@ -123,7 +83,8 @@ TEST_P(OrbitalE2eSeeds, UndriftedPassesDriftedIsFoundAndRemoved) {
   }
   EXPECT_GE(full_drifted_regions, 2) << text;
   // Over the whole segment, strips across the grid lines included.
-  const Removed removed = DriftRemoved(truth, m->package, p, drifted, drifted_images);
+  const testing::DriftRemoval removed =
+      testing::MeasureDriftRemoval(truth, m->package, p, drifted, drifted_images);
   EXPECT_GT(removed.mean_drift_m, 0.9);  // About 1 m of drift.
   EXPECT_GE(removed.landmarks, 0.8) << text;
   EXPECT_GE(removed.cameras, 0.8) << text;
@@ -152,8 +113,8 @@ TEST(OrbitalE2e, WithoutPropagationStripsKeepTheirDrift) {
   ASSERT_TRUE(report.ok()) << report.status().ToString();
   EXPECT_EQ(report->num_propagated, 0);
   EXPECT_EQ(report->num_refined, 2) << FormatReport(*report);
-  const Removed removed =
-      DriftRemoved(truth, m->package, p, drifted, ImagesNorthOf(truth, drift.y_split_m));
+  const testing::DriftRemoval removed = testing::MeasureDriftRemoval(
+      truth, m->package, p, drifted, testing::ImagesNorthOf(truth, drift.y_split_m));
   EXPECT_LT(removed.landmarks, 0.8) << FormatReport(*report);
 }
 
@@ -260,8 +221,9 @@ TEST(OrbitalE2e, GeoRegisteredPackageWithAnotherOriginIsChecked) {
   auto r = CheckOrbital(&p, m->flight.orbital, georef, o, &drifted_map.ortho);
   ASSERT_TRUE(r.ok()) << r.status().ToString();
   EXPECT_GE(r->num_refined, 1) << FormatReport(*r);
-  const Removed removed = DriftRemoved(truth_map.package, drifted_map.package, p, drifted,
-                                       ImagesNorthOf(world_truth, drift.y_split_m));
+  const testing::DriftRemoval removed =
+      testing::MeasureDriftRemoval(truth_map.package, drifted_map.package, p, drifted,
+                                   testing::ImagesNorthOf(world_truth, drift.y_split_m));
   EXPECT_GE(removed.landmarks, 0.8) << FormatReport(*r);
   EXPECT_GE(removed.cameras, 0.8) << FormatReport(*r);
   std::printf(

@@ -23,14 +23,6 @@
 namespace helimap::geomatch {
 namespace {
 
-Eigen::Vector2d Centre(const featuredb::MapImage& im) {
-  const Eigen::Quaterniond q(im.cam_from_map_q[0], im.cam_from_map_q[1], im.cam_from_map_q[2],
-                             im.cam_from_map_q[3]);
-  return (-(q.conjugate() *
-            Eigen::Vector3d(im.cam_from_map_t[0], im.cam_from_map_t[1], im.cam_from_map_t[2])))
-      .head<2>();
-}
-
 // The tiler's orthomosaic of `package` from the stills in `dir`, at 1.25 cm/px.
 Expected<MapOrthophoto> Mosaic(const featuredb::MapPackage& package, const std::string& dir) {
   HELIMAP_ASSIGN_OR_RETURN(featuredb::ElevationModel dem,
@@ -81,7 +73,8 @@ TEST(OrbitalMosaic, TilerMosaicOfDriftedPackageIsCheckedAndCorrected) {
   const std::vector<int> lms = testing::InjectSegmentDrift(drift, &*m);
   std::vector<int> imgs;
   for (size_t i = 0; i < truth.images.size(); ++i) {
-    if (Centre(truth.images[i]).y() >= drift.y_split_m) imgs.push_back(static_cast<int>(i));
+    if (testing::ImageCentreXy(truth.images[i]).y() >= drift.y_split_m)
+      imgs.push_back(static_cast<int>(i));
   }
   ASSERT_GE(imgs.size(), 8u);
   const featuredb::MapPackage drifted = m->package;
@@ -105,24 +98,13 @@ TEST(OrbitalMosaic, TilerMosaicOfDriftedPackageIsCheckedAndCorrected) {
     EXPECT_TRUE(rr.refined) << "region " << rr.order << "\n" << text;
   }
   EXPECT_GE(full, 2) << text;
-  double lb = 0, la = 0, cb = 0, ca = 0;
-  for (int i : lms) {
-    auto err = [&](const featuredb::MapPackage& q) {
-      return std::hypot(q.landmarks[i].position[0] - truth.landmarks[i].position[0],
-                        q.landmarks[i].position[1] - truth.landmarks[i].position[1]);
-    };
-    lb += err(drifted);
-    la += err(p);
-  }
-  for (int i : imgs) {
-    cb += (Centre(drifted.images[i]) - Centre(truth.images[i])).norm();
-    ca += (Centre(p.images[i]) - Centre(truth.images[i])).norm();
-  }
-  EXPECT_GT(lb / lms.size(), 0.9);  // About 1 m of drift.
-  EXPECT_LE(la, 0.2 * lb) << "landmarks: " << 100 * (1 - la / lb) << " % removed\n" << text;
-  EXPECT_LE(ca, 0.2 * cb) << "cameras: " << 100 * (1 - ca / cb) << " % removed\n" << text;
+  const testing::DriftRemoval removed = testing::MeasureDriftRemoval(truth, drifted, p, lms, imgs);
+  EXPECT_GT(removed.mean_drift_m, 0.9);  // About 1 m of drift.
+  EXPECT_GE(removed.landmarks, 0.8) << "landmarks: " << 100 * removed.landmarks << " % removed\n"
+                                    << text;
+  EXPECT_GE(removed.cameras, 0.8) << "cameras: " << 100 * removed.cameras << " % removed\n" << text;
   std::printf("tiler mosaic: segment drift removed %.1f %% (landmarks), %.1f %% (cameras)\n%s",
-              100 * (1 - la / lb), 100 * (1 - ca / cb), text.c_str());
+              100 * removed.landmarks, 100 * removed.cameras, text.c_str());
   std::filesystem::remove_all(dir);
 }
 

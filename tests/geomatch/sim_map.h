@@ -86,6 +86,49 @@ inline Expected<SimMap> MakeSimMap(uint64_t seed, double orbital_gsd_m, double s
   return m;
 }
 
+// Horizontal camera centre of a package image, map frame.
+inline Eigen::Vector2d ImageCentreXy(const featuredb::MapImage& im) {
+  const Eigen::Quaterniond q(im.cam_from_map_q[0], im.cam_from_map_q[1], im.cam_from_map_q[2],
+                             im.cam_from_map_q[3]);
+  return (-(q.conjugate() *
+            Eigen::Vector3d(im.cam_from_map_t[0], im.cam_from_map_t[1], im.cam_from_map_t[2])))
+      .head<2>();
+}
+
+// Indices of the images whose camera centre lies at y >= y_m.
+inline std::vector<int> ImagesNorthOf(const featuredb::MapPackage& p, double y_m) {
+  std::vector<int> out;
+  for (size_t i = 0; i < p.images.size(); ++i) {
+    if (ImageCentreXy(p.images[i]).y() >= y_m) out.push_back(static_cast<int>(i));
+  }
+  return out;
+}
+
+// The share of the drift removed over landmarks `lms` and camera centres `imgs` of a segment:
+// 1 - sum |corrected - truth| / sum |drifted - truth| (x/y), and the mean landmark drift.
+struct DriftRemoval {
+  double landmarks = 0.0, cameras = 0.0, mean_drift_m = 0.0;
+};
+inline DriftRemoval MeasureDriftRemoval(const featuredb::MapPackage& truth,
+                                        const featuredb::MapPackage& drifted,
+                                        const featuredb::MapPackage& corrected,
+                                        const std::vector<int>& lms, const std::vector<int>& imgs) {
+  double lb = 0, la = 0, cb = 0, ca = 0;
+  for (int i : lms) {
+    auto err = [&](const featuredb::MapPackage& q) {
+      return std::hypot(q.landmarks[i].position[0] - truth.landmarks[i].position[0],
+                        q.landmarks[i].position[1] - truth.landmarks[i].position[1]);
+    };
+    lb += err(drifted);
+    la += err(corrected);
+  }
+  for (int i : imgs) {
+    cb += (ImageCentreXy(drifted.images[i]) - ImageCentreXy(truth.images[i])).norm();
+    ca += (ImageCentreXy(corrected.images[i]) - ImageCentreXy(truth.images[i])).norm();
+  }
+  return {1 - la / lb, 1 - ca / cb, lb / static_cast<double>(std::max<size_t>(1, lms.size()))};
+}
+
 // A drift of the map segment north of y_split_m: the similarity `drift` (map-after from truth)
 // applied to the landmarks and images (camera centres) there, as accumulated odometry drift
 // would leave it.
@@ -117,13 +160,7 @@ inline std::vector<int> InjectSegmentDrift(const SegmentDrift& s, SimMap* m) {
     if (p.landmarks[i].position[1] >= s.y_split_m) lms.push_back(static_cast<int>(i));
   }
   for (size_t i = 0; i < p.images.size(); ++i) {
-    const featuredb::MapImage& im = p.images[i];
-    const Eigen::Quaterniond q(im.cam_from_map_q[0], im.cam_from_map_q[1], im.cam_from_map_q[2],
-                               im.cam_from_map_q[3]);
-    const Eigen::Vector3d c =
-        -(q.conjugate() *
-          Eigen::Vector3d(im.cam_from_map_t[0], im.cam_from_map_t[1], im.cam_from_map_t[2]));
-    if (c.y() >= s.y_split_m) imgs.push_back(static_cast<int>(i));
+    if (ImageCentreXy(p.images[i]).y() >= s.y_split_m) imgs.push_back(static_cast<int>(i));
   }
   ApplyCorrection(s.drift, 0.0, imgs, lms, &p);
   const cv::Mat& src = m->ortho.bgr;
