@@ -295,6 +295,32 @@ TEST_F(LocalizerTest, OpenNamesAMissingOrCorruptFile) {
   std::remove(junk.c_str());
 }
 
+// Fills `tile`'s search rows from its raw descriptor `rows`: encoded by `codec` when given (the
+// codebook stored when `store_codebook`), and a prebuilt kd-tree index blob unless the rows are
+// PQ codes (searched by ADC).
+Status EncodeTileSearch(const cv::Mat& rows, const features::DescriptorCodec* codec,
+                        bool store_codebook, featuredb::Tile* tile) {
+  cv::Mat search = rows;
+  features::DescriptorType type = features::DescriptorType::kFloat32;
+  tile->descriptor_encoding = "raw";
+  if (codec) {
+    tile->descriptor_encoding = codec->encoding();
+    if (store_codebook) tile->codebook = codec->SerializeCodebook();
+    HELIMAP_ASSIGN_OR_RETURN(search, codec->Encode(rows));
+    if (codec->quantized()) type = features::DescriptorType::kUint8;
+  }
+  tile->search_descriptors.assign(search.data, search.data + search.total() * search.elemSize());
+  if (codec && codec->product_quantized()) {
+    tile->index_kind = "pq_adc";
+    return Status::Ok();
+  }
+  HELIMAP_ASSIGN_OR_RETURN(features::Matcher m,
+                           features::Matcher::Build(search, type, features::MatcherOptions()));
+  HELIMAP_ASSIGN_OR_RETURN(tile->index_blob, m.SerializeIndex());
+  tile->index_kind = "flann_kdtree";
+  return Status::Ok();
+}
+
 // Re-tiles the fixture package the way docs/tiler.md specifies (a 3x3 grid, each tile's landmark
 // rows encoded with `encoding`, a prebuilt kd-tree blob for L2 encodings, PQ codes without one;
 // with `shared_codebook` only the first tile stores the codebook) and writes it to `path`.
@@ -338,24 +364,8 @@ Status WriteTiled(const std::string& source, const std::string& path, const std:
     for (size_t k = 0; k < tile.landmark_indices.size(); ++k) {
       all.row(static_cast<int>(tile.landmark_indices[k])).copyTo(rows.row(static_cast<int>(k)));
     }
-    cv::Mat search = rows;
-    features::DescriptorType type = features::DescriptorType::kFloat32;
-    tile.descriptor_encoding = "raw";
-    if (codec) {
-      tile.descriptor_encoding = codec->encoding();
-      if (t == 0 || !shared_codebook) tile.codebook = codec->SerializeCodebook();
-      HELIMAP_ASSIGN_OR_RETURN(search, codec->Encode(rows));
-      if (codec->quantized()) type = features::DescriptorType::kUint8;
-    }
-    tile.search_descriptors.assign(search.data, search.data + search.total() * search.elemSize());
-    if (codec && codec->product_quantized()) {
-      tile.index_kind = "pq_adc";
-      continue;
-    }
-    HELIMAP_ASSIGN_OR_RETURN(features::Matcher m,
-                             features::Matcher::Build(search, type, features::MatcherOptions()));
-    HELIMAP_ASSIGN_OR_RETURN(tile.index_blob, m.SerializeIndex());
-    tile.index_kind = "flann_kdtree";
+    HELIMAP_RETURN_IF_ERROR(
+        EncodeTileSearch(rows, codec ? &*codec : nullptr, t == 0 || !shared_codebook, &tile));
     if (damage_index) tile.index_blob.resize(tile.index_blob.size() / 2);
   }
   return featuredb::WritePackage(pkg, path).status();
@@ -475,24 +485,7 @@ Status WriteTwoTiles(const std::string& source, const std::string& path, TwoTile
     for (size_t k = 0; k < tile.landmark_indices.size(); ++k) {
       all.row(static_cast<int>(tile.landmark_indices[k])).copyTo(rows.row(static_cast<int>(k)));
     }
-    cv::Mat search = rows;
-    features::DescriptorType type = features::DescriptorType::kFloat32;
-    tile.descriptor_encoding = "raw";
-    if (codec) {
-      tile.descriptor_encoding = codec->encoding();
-      if (t == 0) tile.codebook = codec->SerializeCodebook();
-      HELIMAP_ASSIGN_OR_RETURN(search, codec->Encode(rows));
-      if (codec->quantized()) type = features::DescriptorType::kUint8;
-    }
-    tile.search_descriptors.assign(search.data, search.data + search.total() * search.elemSize());
-    if (codec && codec->product_quantized()) {
-      tile.index_kind = "pq_adc";
-      continue;
-    }
-    HELIMAP_ASSIGN_OR_RETURN(features::Matcher m,
-                             features::Matcher::Build(search, type, features::MatcherOptions()));
-    HELIMAP_ASSIGN_OR_RETURN(tile.index_blob, m.SerializeIndex());
-    tile.index_kind = "flann_kdtree";
+    HELIMAP_RETURN_IF_ERROR(EncodeTileSearch(rows, codec ? &*codec : nullptr, t == 0, &tile));
   }
   return featuredb::WritePackage(pkg, path).status();
 }
