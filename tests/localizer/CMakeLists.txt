@@ -24,6 +24,6 @@ if(TARGET helimap_localizer_io)
   if(TARGET simulate AND TARGET mapbuilder AND TARGET tiler AND TARGET evaluate)
     helimap_add_test(localizer real_chain SRCS real_chain_test.cc DEPS helimap_localizer_io
       nlohmann_json::nlohmann_json LABELS e2e TIMEOUT 900)
-    add_dependencies(localizer_real_chain localizer simulate mapbuilder tiler evaluate)
+    add_dependencies(localizer_real_chain localizer simulate mapbuilder tiler evaluate featuredb)
   endif()
 endif()

@@ -9,12 +9,16 @@
 // machine is loaded), so it runs with the other tests (label "e2e").
 #include <gtest/gtest.h>
 
+#include <Eigen/Geometry>
 #include <cmath>
 #include <cstdlib>
+#include <map>
 #include <nlohmann/json.hpp>
+#include <sstream>
 #include <string>
 
 #include "base/file_util.h"
+#include "featuredb/package_reader.h"
 #include "localizer/io.h"
 #include "localizer/localizer.h"
 #include "localizer/tracker.h"
@@ -165,6 +169,111 @@ TEST_F(RealChain, UntiledMapBuilderPackageLocalizes) {
   }
   EXPECT_GE(localized, 5);  // Of 6 frames.
   EXPECT_GE(with_pose, 4);
+}
+
+// Scale and rotation (about the vertical, degrees) of the similarity that takes the package's
+// camera centres onto the scene's true ones (aerial/poses.csv): 1 and 0 for a map with no
+// registration error (the package frame's origin, the first GPS fix, only shifts it).
+struct FrameError {
+  double scale = 0.0;
+  double yaw_deg = 0.0;
+};
+Expected<FrameError> FrameErrorOf(const std::string& package, const std::string& poses_csv) {
+  HELIMAP_ASSIGN_OR_RETURN(std::string text, ReadFileToString(poses_csv));
+  std::map<std::string, Eigen::Vector3d> truth;
+  std::istringstream lines(text);
+  std::string line;
+  std::getline(lines, line);  // name,time_s,qw,qx,qy,qz,tx,ty,tz
+  while (std::getline(lines, line)) {
+    std::vector<std::string> f;
+    std::stringstream ss(line);
+    for (std::string v; std::getline(ss, v, ',');) f.push_back(v);
+    if (f.size() < 9) continue;
+    const Eigen::Quaterniond q(std::stod(f[2]), std::stod(f[3]), std::stod(f[4]), std::stod(f[5]));
+    const Eigen::Vector3d t(std::stod(f[6]), std::stod(f[7]), std::stod(f[8]));
+    truth[f[0]] = -(q.normalized().conjugate() * t);
+  }
+  HELIMAP_ASSIGN_OR_RETURN(featuredb::PackageReader reader,
+                           featuredb::PackageReader::Open(package));
+  HELIMAP_ASSIGN_OR_RETURN(featuredb::MapPackage pkg, reader.ReadAll());
+  std::vector<Eigen::Vector3d> src, dst;
+  for (const auto& im : pkg.images) {
+    auto it = truth.find(im.name);
+    if (it == truth.end()) continue;
+    const Eigen::Quaterniond q(im.cam_from_map_q[0], im.cam_from_map_q[1], im.cam_from_map_q[2],
+                               im.cam_from_map_q[3]);
+    const Eigen::Vector3d t(im.cam_from_map_t[0], im.cam_from_map_t[1], im.cam_from_map_t[2]);
+    src.push_back(-(q.normalized().conjugate() * t));
+    dst.push_back(it->second);
+  }
+  if (src.size() < 3) return Status::FailedPrecondition(package + ": fewer than 3 true images");
+  Eigen::Matrix3Xd a(3, static_cast<Eigen::Index>(src.size()));
+  Eigen::Matrix3Xd b(3, static_cast<Eigen::Index>(src.size()));
+  for (size_t i = 0; i < src.size(); ++i) {
+    a.col(static_cast<Eigen::Index>(i)) = src[i];
+    b.col(static_cast<Eigen::Index>(i)) = dst[i];
+  }
+  const Eigen::Matrix4d m = Eigen::umeyama(a, b, true);
+  const Eigen::Matrix3d sr = m.topLeftCorner<3, 3>();
+  FrameError e;
+  e.scale = std::cbrt(sr.determinant());
+  e.yaw_deg = std::atan2(sr(1, 0), sr(0, 0)) * 180.0 / M_PI;
+  return e;
+}
+
+TEST_F(RealChain, OrbitalCheckCorrectsTheMapsGpsRegistration) {
+  // `mapbuilder check-orbital` on the tiled map (its ortho patches are the top-down view) against
+  // the scene's orbital image, which carries the scene's geo origin: the map is put into the
+  // orbital frame through lat/lon, the regions disagree (the GPS fit of a 4 m survey with 0.5 m
+  // GPS noise leaves ~6 % scale and ~4 deg rotation), ICP refines them, and the corrected map's
+  // frame is metric and north-aligned again; re-tiled, it localizes the traverse.
+  const std::string& d = *dir_;
+  const std::string s = d + "/scene";
+  ASSERT_EQ(RunTool(Bin("tiler") + " build " + d + "/map.hmap --out " + d +
+                        "/tiled_ortho.hmap --images " + s + "/aerial/images",
+                    d + "/check.log"),
+            0)
+      << "see " << d << "/check.log";
+  ASSERT_EQ(RunTool(Bin("mapbuilder") + " check-orbital " + d + "/tiled_ortho.hmap --orbital " + s +
+                        "/orbital/orbital.png --out " + d + "/checked.hmap",
+                    d + "/check.log"),
+            0)
+      << "see " << d << "/check.log";
+  auto log = ReadFileToString(d + "/check.log");
+  ASSERT_TRUE(log.ok());
+  EXPECT_NE(log->find("through geodetic coordinates"), std::string::npos) << *log;
+  ASSERT_EQ(RunTool(Bin("featuredb") + " verify " + d + "/checked.hmap", d + "/verify.log"), 0);
+  auto before = FrameErrorOf(d + "/map.hmap", s + "/aerial/poses.csv");
+  auto after = FrameErrorOf(d + "/checked.hmap", s + "/aerial/poses.csv");
+  ASSERT_TRUE(before.ok()) << before.status().ToString();
+  ASSERT_TRUE(after.ok()) << after.status().ToString();
+  std::printf("map frame vs truth: scale %.4f -> %.4f, yaw %.2f -> %.2f deg\n", before->scale,
+              after->scale, before->yaw_deg, after->yaw_deg);
+  // The GPS registration error is there to find (else the test proves nothing) ...
+  EXPECT_GT(std::abs(before->scale - 1.0), 0.02) << "scale " << before->scale;
+  // ... and the check removes most of it.
+  EXPECT_LT(std::abs(after->scale - 1.0), 0.5 * std::abs(before->scale - 1.0));
+  EXPECT_LT(std::abs(after->scale - 1.0), 0.02);
+  // Rotation: measured -4.2 -> -1.2 deg here (-0.1 deg on the demo's scene): at least halved.
+  EXPECT_LT(std::abs(after->yaw_deg), 0.5 * std::abs(before->yaw_deg));
+  // The corrected map, re-tiled, still localizes the rover.
+  ASSERT_EQ(RunTool(Bin("tiler") + " build " + d + "/checked.hmap --out " + d + "/final.hmap",
+                    d + "/check.log"),
+            0);
+  auto loc = Open("final.hmap");
+  ASSERT_TRUE(loc.ok()) << loc.status().ToString();
+  auto frames = ListImages(s + "/rover/images");
+  auto camera = ReadCameraJson(s + "/rover/cameras.json");
+  ASSERT_TRUE(frames.ok() && camera.ok());
+  int with_pose = 0;
+  for (size_t k = 0; k < frames->size(); k += 4) {
+    auto image = ReadImage((*frames)[k]);
+    ASSERT_TRUE(image.ok());
+    auto r = loc->LocalizeImage(*image, *camera, nullptr);
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    with_pose += r->rover_pose ? 1 : 0;
+  }
+  EXPECT_GE(with_pose, 4);  // Of 6 frames.
 }
 
 }  // namespace
