@@ -73,6 +73,7 @@ Expected<KeyframeResult> SelectKeyframes(const std::string& video_path, const st
 
   // State relative to the last keyframe.
   cv::Mat prev_small;
+  cv::Mat window;  // Hanning window of the phase correlation, at the analysis size.
   std::vector<cv::Point2f> key_pts, cur_pts;
   std::deque<double> recent_sharpness;
   bool waiting = false;  // Overlap below target: looking for a sharp frame.
@@ -168,10 +169,25 @@ Expected<KeyframeResult> SelectKeyframes(const std::string& video_path, const st
     double overlap = 1.0;
     int alive = 0;
     if (!cur_pts.empty() && !prev_small.empty()) {
-      std::vector<cv::Point2f> next;
+      // The global shift by phase correlation seeds the tracks: a sparse survey video moves by a
+      // quarter of the frame or more between frames, beyond what the LK pyramid captures on its
+      // own (its tracks then slide to near-zero motion and the overlap reads far too high).
+      cv::Mat a, b;
+      prev_small.convertTo(a, CV_32F);
+      small.convertTo(b, CV_32F);
+      if (window.size() != a.size()) cv::createHanningWindow(window, a.size(), CV_32F);
+      const cv::Point2d shift = cv::phaseCorrelate(a, b, window);
+      std::vector<cv::Point2f> next(cur_pts.size());
+      for (size_t i = 0; i < cur_pts.size(); ++i) {
+        next[i] =
+            cur_pts[i] + cv::Point2f(static_cast<float>(shift.x), static_cast<float>(shift.y));
+      }
       std::vector<uchar> st;
       std::vector<float> err;
-      cv::calcOpticalFlowPyrLK(prev_small, small, cur_pts, next, st, err, cv::Size(21, 21), 3);
+      cv::calcOpticalFlowPyrLK(
+          prev_small, small, cur_pts, next, st, err, cv::Size(21, 21), 3,
+          cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 30, 0.01),
+          cv::OPTFLOW_USE_INITIAL_FLOW);
       std::vector<cv::Point2f> k2, c2;
       std::vector<double> dx, dy;
       for (size_t i = 0; i < next.size(); ++i) {

@@ -238,6 +238,34 @@ TEST(Telemetry, DjiSrtBothConventions) {
   EXPECT_FALSE(ParseDjiSrt("1\n00:00:00,000 --> 00:00:01,000\nno position\n", "c.srt").ok());
 }
 
+TEST(Video, FastPanStillGivesAKeyframePerLargeStep) {
+  // A sparse video: 480 px frames panning 130 px per frame (27 % of the width, the 1 frame/s
+  // survey video of the simulator at full resolution). Every frame overlaps the previous one by
+  // only 73 %, below the 80 % target, so every frame must be a keyframe. With a 3-level LK
+  // pyramid (capture range ~80 px) the tracks slid to near-zero motion, the overlap read high and
+  // only a third of the frames were kept (the map of such a video then failed).
+  const std::string dir = TempDir("video_fast");
+  const std::string video = dir + "/fast.avi";
+  const cv::Mat world = Texture(3200, 480, 7);
+  const int w = 480, h = 360;
+  int frames = 0;
+  {
+    cv::VideoWriter writer(video, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 1.0, {w, h});
+    ASSERT_TRUE(writer.isOpened());
+    for (int x = 0; x + w <= world.cols; x += 130, ++frames) {
+      writer.write(world(cv::Rect(x, 60, w, h)).clone());
+    }
+  }
+  KeyframeOptions o;
+  auto r = SelectKeyframes(video, dir + "/kf", o);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  EXPECT_EQ(static_cast<int>(r->keyframes.size()), frames);
+  for (size_t k = 1; k < r->keyframes.size(); ++k) {
+    EXPECT_NEAR(r->keyframes[k].overlap_with_previous, 1.0 - 130.0 / w, 0.05) << k;
+  }
+  fs::remove_all(dir);
+}
+
 TEST(Video, KeyframesSkipBlackBlurredAndDuplicateFrames) {
   const std::string dir = TempDir("video");
   const std::string video = dir + "/flight.avi";
