@@ -200,6 +200,20 @@ bool GpsPrior::operator==(const GpsPrior& o) const {
          horizontal_std_m == o.horizontal_std_m && vertical_std_m == o.vertical_std_m;
 }
 
+std::array<double, 3> CameraCentre(const MapImage& image) {
+  const auto& q = image.cam_from_map_q;
+  const double n = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+  const double w = q[0] / n, x = q[1] / n, y = q[2] / n, z = q[3] / n;
+  // Rows of R (cam_from_map); the centre is -R^T t, i.e. minus t combined with R's columns.
+  const double r[3][3] = {{1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)},
+                          {2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)},
+                          {2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)}};
+  const auto& t = image.cam_from_map_t;
+  std::array<double, 3> c{};
+  for (int j = 0; j < 3; ++j) c[j] = -(r[0][j] * t[0] + r[1][j] * t[1] + r[2][j] * t[2]);
+  return c;
+}
+
 bool MapImage::operator==(const MapImage& o) const {
   return image_id == o.image_id && name == o.name && camera_id == o.camera_id &&
          cam_from_map_q == o.cam_from_map_q && cam_from_map_t == o.cam_from_map_t &&

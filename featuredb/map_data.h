@@ -191,6 +191,10 @@ struct MapImage {
   bool operator==(const MapImage& o) const;
 };
 
+// The camera centre of `image` in the map frame, metres: -R^T t of cam_from_map (R from the
+// quaternion, normalized here).
+std::array<double, 3> CameraCentre(const MapImage& image);
+
 // ------------------------------------------------------------------------------------------------
 // Landmarks.
 

@@ -18,11 +18,9 @@
 namespace helimap::geomatch {
 namespace {
 
-Eigen::Vector3d CameraCentre(const featuredb::MapImage& im) {
-  const Eigen::Quaterniond q(im.cam_from_map_q[0], im.cam_from_map_q[1], im.cam_from_map_q[2],
-                             im.cam_from_map_q[3]);
-  const Eigen::Vector3d t(im.cam_from_map_t[0], im.cam_from_map_t[1], im.cam_from_map_t[2]);
-  return -(q.conjugate() * t);
+Eigen::Vector3d CentreOf(const featuredb::MapImage& im) {
+  const std::array<double, 3> c = featuredb::CameraCentre(im);
+  return {c[0], c[1], c[2]};
 }
 
 struct RegionFeatures {
@@ -215,7 +213,7 @@ Expected<RegionPlan> PlanRegions(const featuredb::MapPackage& package,
     for (const featuredb::MapImage& im : package.images) {
       for (const featuredb::Camera& c : package.cameras) {
         if (c.camera_id != im.camera_id || c.params.empty()) continue;
-        const double depth = CameraCentre(im).z() - ground_z;
+        const double depth = CentreOf(im).z() - ground_z;
         if (depth > 0) footprints.push_back(c.width * depth / c.params[0]);
       }
     }
@@ -259,7 +257,7 @@ Expected<RegionPlan> PlanRegions(const featuredb::MapPackage& package,
   });
   std::vector<char> seen(n, 0);
   for (int i : by_time) {
-    const Eigen::Vector3d c = CameraCentre(package.images[i]);
+    const Eigen::Vector3d c = CentreOf(package.images[i]);
     const int k = cell(c.x(), c.y());
     plan.images[k].push_back(i);
     if (!seen[k]) {
@@ -288,7 +286,7 @@ void ApplyCorrectionXyz(const Similarity2d& c, double z_scale, double z_offset_m
   const Eigen::Quaterniond rz(Eigen::AngleAxisd(c.angle_rad, Eigen::Vector3d::UnitZ()));
   for (int i : image_indices) {
     featuredb::MapImage& im = package->images[i];
-    const Eigen::Vector3d centre = CameraCentre(im);
+    const Eigen::Vector3d centre = CentreOf(im);
     const Eigen::Vector2d xy = c.Apply(centre.head<2>());
     const Eigen::Vector3d moved(xy.x(), xy.y(), z_scale * centre.z() + z_offset_m);
     // x_cam = R (x - c) = R Rz^T (x' - c') for x' = Rz x (+ scale and shift).
@@ -586,7 +584,7 @@ Expected<OrbitalCheckReport> CheckOrbital(featuredb::MapPackage* package, const 
   }
   std::vector<Eigen::Vector2d> image_xy0(package->images.size());
   for (size_t i = 0; i < package->images.size(); ++i) {
-    image_xy0[i] = CameraCentre(package->images[i]).head<2>();
+    image_xy0[i] = CentreOf(package->images[i]).head<2>();
   }
 
   // The orbital pixel rect of map box [x0, x1] x [y0, y1].

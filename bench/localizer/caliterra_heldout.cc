@@ -28,11 +28,9 @@ namespace {
 
 constexpr char kProgram[] = "bench_caliterra_heldout";
 
-Eigen::Vector3d CameraCentre(const featuredb::MapImage& im) {
-  const Eigen::Quaterniond q(im.cam_from_map_q[0], im.cam_from_map_q[1], im.cam_from_map_q[2],
-                             im.cam_from_map_q[3]);
-  const Eigen::Vector3d t(im.cam_from_map_t[0], im.cam_from_map_t[1], im.cam_from_map_t[2]);
-  return -(q.normalized().conjugate() * t);
+Eigen::Vector3d CentreOf(const featuredb::MapImage& im) {
+  const std::array<double, 3> c = featuredb::CameraCentre(im);
+  return {c[0], c[1], c[2]};
 }
 
 Expected<featuredb::MapPackage> Load(const std::string& path) {
@@ -53,14 +51,14 @@ Status Run(const ArgParser& args) {
   HELIMAP_ASSIGN_OR_RETURN(double within_m, args.GetDouble("within"));
   HELIMAP_ASSIGN_OR_RETURN(long long max_queries, args.GetInt("max"));
   std::map<std::string, Eigen::Vector3d> full_centre;
-  for (const auto& im : full.images) full_centre[im.name] = CameraCentre(im);
+  for (const auto& im : full.images) full_centre[im.name] = CentreOf(im);
   std::vector<Eigen::Vector3d> src, dst;
   std::map<std::string, bool> in_map;
   for (const auto& im : half.images) {
     in_map[im.name] = true;
     auto it = full_centre.find(im.name);
     if (it == full_centre.end()) continue;
-    src.push_back(CameraCentre(im));
+    src.push_back(CentreOf(im));
     dst.push_back(it->second);
   }
   if (src.size() < 3) {
@@ -119,7 +117,7 @@ Status Run(const ArgParser& args) {
       double best = 1e300;
       std::string nearest;
       for (const auto& m : half.images) {
-        const double dd = (to_full(CameraCentre(m)) - truth).head<2>().norm();
+        const double dd = (to_full(CentreOf(m)) - truth).head<2>().norm();
         if (dd < best) best = dd, nearest = m.name;
       }
       if (nearest == r.candidates.front().image_name) ++top1_nearest;

@@ -68,8 +68,9 @@ our_reg=$($py -c "import json;print(json.load(open('$report'))['images_registere
 our_err=$($py -c "import json;print('%.3f'%json.load(open('$report'))['mean_reprojection_error_px'])")
 our_gps=$($py -c "import json;g=json.load(open('$report'))['georef'];print('%.1f / %.1f'%(g.get('rms_horizontal_m',-1),g.get('rms_vertical_m',-1)))")
 largest=$(cat "$out/colmap/largest")
-col_reg=$(colmap model_analyzer --path "$largest" 2>&1 | sed -n 's/.*Registered images: *\([0-9]*\).*/\1/p')
-col_err=$(colmap model_analyzer --path "$largest" 2>&1 | sed -n 's/.*Mean reprojection error: *\([0-9.]*\).*/\1/p')
+analysis=$(colmap model_analyzer --path "$largest" 2>&1)
+col_reg=$(sed -n 's/.*Registered images: *\([0-9]*\).*/\1/p' <<<"$analysis")
+col_err=$(sed -n 's/.*Mean reprojection error: *\([0-9.]*\).*/\1/p' <<<"$analysis")
 # Both models against the GPS with the same least-squares similarity: horizontal / vertical RMS.
 col_gps=$($py "$root/bench/mapbuilder/gps_residuals.py" "$largest" "$out/colmap/database.db" 2>/dev/null || echo "-")
 our_ls_gps=$($py "$root/bench/mapbuilder/gps_residuals.py" "$out/ours/work/model_georef" "$out/ours/work/database.db" 2>/dev/null || echo "-")

@@ -65,6 +65,21 @@ TEST(Featuredb, FeatureConfigCheckNamesTheField) {
   EXPECT_FALSE(c.Check().ok());
 }
 
+TEST(Featuredb, CameraCentreIsMinusRTransposeT) {
+  // A camera 90 degrees about z (q = (cos 45, 0, 0, sin 45)) at map point c: t = -R c.
+  MapImage im;
+  const double h = std::sqrt(0.5);
+  im.cam_from_map_q = {h, 0, 0, h};  // R maps x -> y, y -> -x.
+  const std::array<double, 3> c = {1.0, 2.0, 3.0};
+  im.cam_from_map_t = {-(-c[1]), -(c[0]), -c[2]};  // R c = (-2, 1, 3).
+  const auto got = CameraCentre(im);
+  for (int k = 0; k < 3; ++k) EXPECT_NEAR(got[k], c[k], 1e-12) << k;
+  // The quaternion is normalized: a scaled one gives the same centre.
+  im.cam_from_map_q = {2 * h, 0, 0, 2 * h};
+  const auto scaled = CameraCentre(im);
+  for (int k = 0; k < 3; ++k) EXPECT_NEAR(scaled[k], c[k], 1e-12) << k;
+}
+
 TEST(Featuredb, CameraModelsUseColmapNumbering) {
   EXPECT_EQ(static_cast<int>(CameraModel::kOpenCV), 4);
   EXPECT_STREQ(CameraModelName(CameraModel::kSimpleRadial), "SIMPLE_RADIAL");

@@ -88,11 +88,8 @@ inline Expected<SimMap> MakeSimMap(uint64_t seed, double orbital_gsd_m, double s
 
 // Horizontal camera centre of a package image, map frame.
 inline Eigen::Vector2d ImageCentreXy(const featuredb::MapImage& im) {
-  const Eigen::Quaterniond q(im.cam_from_map_q[0], im.cam_from_map_q[1], im.cam_from_map_q[2],
-                             im.cam_from_map_q[3]);
-  return (-(q.conjugate() *
-            Eigen::Vector3d(im.cam_from_map_t[0], im.cam_from_map_t[1], im.cam_from_map_t[2])))
-      .head<2>();
+  const std::array<double, 3> c = featuredb::CameraCentre(im);
+  return {c[0], c[1]};
 }
 
 // Indices of the images whose camera centre lies at y >= y_m.

@@ -23,7 +23,7 @@ if(TARGET helimap_localizer_io)
   # The real chain through the CLIs (simulate -> mapbuilder -> tiler -> localizer -> evaluate).
   if(TARGET simulate AND TARGET mapbuilder AND TARGET tiler AND TARGET evaluate)
     helimap_add_test(localizer real_chain SRCS real_chain_test.cc DEPS helimap_localizer_io
-      nlohmann_json::nlohmann_json LABELS e2e TIMEOUT 900)
+      helimap_sim nlohmann_json::nlohmann_json LABELS e2e TIMEOUT 900)
     add_dependencies(localizer_real_chain localizer simulate mapbuilder tiler evaluate featuredb)
   endif()
 endif()

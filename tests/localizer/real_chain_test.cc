@@ -12,9 +12,7 @@
 #include <Eigen/Geometry>
 #include <cmath>
 #include <cstdlib>
-#include <map>
 #include <nlohmann/json.hpp>
-#include <sstream>
 #include <string>
 
 #include "base/file_util.h"
@@ -22,6 +20,7 @@
 #include "localizer/io.h"
 #include "localizer/localizer.h"
 #include "localizer/tracker.h"
+#include "sim/evaluate.h"
 
 namespace helimap {
 namespace localizer {
@@ -172,53 +171,25 @@ TEST_F(RealChain, UntiledMapBuilderPackageLocalizes) {
 }
 
 // Scale and rotation (about the vertical, degrees) of the similarity that takes the package's
-// camera centres onto the scene's true ones (aerial/poses.csv): 1 and 0 for a map with no
-// registration error (the package frame's origin, the first GPS fix, only shifts it).
+// camera centres onto the scene's true ones (sim::AlignMapToTruth, as `evaluate --map`): 1 and 0
+// for a map with no registration error (the package frame's origin, the first GPS fix, only
+// shifts it).
 struct FrameError {
   double scale = 0.0;
   double yaw_deg = 0.0;
 };
-Expected<FrameError> FrameErrorOf(const std::string& package, const std::string& poses_csv) {
-  HELIMAP_ASSIGN_OR_RETURN(std::string text, ReadFileToString(poses_csv));
-  std::map<std::string, Eigen::Vector3d> truth;
-  std::istringstream lines(text);
-  std::string line;
-  std::getline(lines, line);  // name,time_s,qw,qx,qy,qz,tx,ty,tz
-  while (std::getline(lines, line)) {
-    std::vector<std::string> f;
-    std::stringstream ss(line);
-    for (std::string v; std::getline(ss, v, ',');) f.push_back(v);
-    if (f.size() < 9) continue;
-    const Eigen::Quaterniond q(std::stod(f[2]), std::stod(f[3]), std::stod(f[4]), std::stod(f[5]));
-    const Eigen::Vector3d t(std::stod(f[6]), std::stod(f[7]), std::stod(f[8]));
-    truth[f[0]] = -(q.normalized().conjugate() * t);
-  }
+Expected<FrameError> FrameErrorOf(const std::string& package, const std::string& scene) {
+  HELIMAP_ASSIGN_OR_RETURN(sim::GroundTruth truth, sim::ReadGroundTruth(scene));
   HELIMAP_ASSIGN_OR_RETURN(featuredb::PackageReader reader,
                            featuredb::PackageReader::Open(package));
   HELIMAP_ASSIGN_OR_RETURN(featuredb::MapPackage pkg, reader.ReadAll());
-  std::vector<Eigen::Vector3d> src, dst;
+  std::vector<std::pair<std::string, Eigen::Vector3d>> centres;
   for (const auto& im : pkg.images) {
-    auto it = truth.find(im.name);
-    if (it == truth.end()) continue;
-    const Eigen::Quaterniond q(im.cam_from_map_q[0], im.cam_from_map_q[1], im.cam_from_map_q[2],
-                               im.cam_from_map_q[3]);
-    const Eigen::Vector3d t(im.cam_from_map_t[0], im.cam_from_map_t[1], im.cam_from_map_t[2]);
-    src.push_back(-(q.normalized().conjugate() * t));
-    dst.push_back(it->second);
+    const std::array<double, 3> c = featuredb::CameraCentre(im);
+    centres.push_back({im.name, Eigen::Vector3d(c[0], c[1], c[2])});
   }
-  if (src.size() < 3) return Status::FailedPrecondition(package + ": fewer than 3 true images");
-  Eigen::Matrix3Xd a(3, static_cast<Eigen::Index>(src.size()));
-  Eigen::Matrix3Xd b(3, static_cast<Eigen::Index>(src.size()));
-  for (size_t i = 0; i < src.size(); ++i) {
-    a.col(static_cast<Eigen::Index>(i)) = src[i];
-    b.col(static_cast<Eigen::Index>(i)) = dst[i];
-  }
-  const Eigen::Matrix4d m = Eigen::umeyama(a, b, true);
-  const Eigen::Matrix3d sr = m.topLeftCorner<3, 3>();
-  FrameError e;
-  e.scale = std::cbrt(sr.determinant());
-  e.yaw_deg = std::atan2(sr(1, 0), sr(0, 0)) * 180.0 / M_PI;
-  return e;
+  HELIMAP_ASSIGN_OR_RETURN(sim::MapAlignment a, sim::AlignMapToTruth(truth, centres));
+  return FrameError{a.scale, a.yaw_rad * 180.0 / M_PI};
 }
 
 TEST_F(RealChain, OrbitalCheckCorrectsTheMapsGpsRegistration) {
@@ -243,8 +214,8 @@ TEST_F(RealChain, OrbitalCheckCorrectsTheMapsGpsRegistration) {
   ASSERT_TRUE(log.ok());
   EXPECT_NE(log->find("through geodetic coordinates"), std::string::npos) << *log;
   ASSERT_EQ(RunTool(Bin("featuredb") + " verify " + d + "/checked.hmap", d + "/verify.log"), 0);
-  auto before = FrameErrorOf(d + "/map.hmap", s + "/aerial/poses.csv");
-  auto after = FrameErrorOf(d + "/checked.hmap", s + "/aerial/poses.csv");
+  auto before = FrameErrorOf(d + "/map.hmap", s);
+  auto after = FrameErrorOf(d + "/checked.hmap", s);
   ASSERT_TRUE(before.ok()) << before.status().ToString();
   ASSERT_TRUE(after.ok()) << after.status().ToString();
   std::printf("map frame vs truth: scale %.4f -> %.4f, yaw %.2f -> %.2f deg\n", before->scale,
