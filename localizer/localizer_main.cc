@@ -1,13 +1,17 @@
 // `localizer`: rover localization in a copter-generated map.
 //   localizer image --map PKG --image Q.png [--camera cameras.json] [--mount mount.json]
-//                   [--prior x,y,r] [--perspective] [--json]
+//                   [--prior x,y,r] [--perspective] [--json] [query options]
 //   localizer sequence --map PKG --images DIR --odometry odo.csv --out track.csv
 //                   [--camera cameras.json] [--mount mount.json] [--truth path.csv]
-//                   [--plot out.png] [--seed N] [--particles N]
+//                   [--plot out.png] [--seed N] [--particles N] [query options]
+// query options (both commands): --contrast, --local-contrast-sigma, --query-hessian,
+//   --query-max-features, --ratio, --checks, --min-inliers, --ransac-threshold, --max-candidates,
+//   --no-pnp, --no-ground-ransac (see --help).
 #include <cmath>
 #include <fstream>
 #include <iomanip>
 #include <iostream>
+#include <limits>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -29,12 +33,49 @@ namespace {
 
 constexpr char kProgram[] = "localizer";
 
+// A default value for --help: shortest round-trip text of `v`.
+std::string Num(double v) {
+  std::ostringstream out;
+  out << v;
+  return out.str();
+}
+
 void AddCommon(ArgParser* args) {
   args->AddOption("map", "the map package (.hmap)", "", true);
   args->AddOption("camera", "intrinsics JSON of the query camera (cameras.json)");
   args->AddOption("mount", "camera mount JSON (mount.json: height_m, pitch_down_deg)");
   args->AddFlag("perspective",
                 "match the rover image as it is (default: warp it to a bird's-eye view first)");
+  // Rover-side query and matching settings (LocalizerOptions; defaults shown are the library's).
+  const LocalizerOptions d;
+  args->AddOption("contrast",
+                  "extra contrast step on the query before the package's own equalization: "
+                  "none | clahe | local (local contrast normalization; for a changed sun)",
+                  "none");
+  args->AddOption("local-contrast-sigma", "Gaussian sigma of --contrast local, query pixels",
+                  Num(d.query.local_contrast_sigma_px));
+  args->AddOption("query-hessian",
+                  "SURF Hessian threshold for the query (SURF packages; 0 = the package's)", "0");
+  args->AddOption("query-max-features",
+                  "strongest query points kept (-1 = the package's setting, 0 = all)", "-1");
+  args->AddOption("ratio", "ratio-test threshold d1/d2 across the searched tiles, in (0, 1]",
+                  Num(d.matcher.ratio));
+  args->AddOption("checks",
+                  "descriptors compared per query point in the nearest-neighbour search "
+                  "(more: slower, closer to exact)",
+                  std::to_string(d.matcher.checks));
+  args->AddOption("min-inliers",
+                  "weak-match rejection: a map image with fewer RANSAC inliers scores 0 "
+                  "(the rover paper's 20)",
+                  std::to_string(d.similarity.min_inliers));
+  args->AddOption("ransac-threshold", "per-map-image RANSAC inlier distance, query pixels",
+                  Num(d.similarity.ransac_threshold_px));
+  args->AddOption("max-candidates", "strong map images reported, best first",
+                  std::to_string(d.max_candidates));
+  args->AddFlag("no-pnp", "skip the metric 6-DoF pose (PnP): image similarity only");
+  args->AddFlag("no-ground-ransac",
+                "skip the ratio-free ground-plane pose fallback (bird's-eye mode, used when PnP "
+                "finds no pose)");
 }
 
 // Camera defaults: a JSON next to the images (../cameras.json), else required.
@@ -56,7 +97,39 @@ Expected<LocalizerOptions> OptionsFor(const ArgParser& args, const std::string& 
     HELIMAP_ASSIGN_OR_RETURN(o.mount, ReadMountJson(mount));
   }
   o.birds_eye = !args.Flag("perspective");
-  return o;
+  const std::string contrast = args.Get("contrast");
+  if (contrast == "none") {
+    o.query.contrast = QueryContrast::kNone;
+  } else if (contrast == "clahe") {
+    o.query.contrast = QueryContrast::kClahe;
+  } else if (contrast == "local") {
+    o.query.contrast = QueryContrast::kLocalContrast;
+  } else {
+    return Status::InvalidArgument("--contrast must be none, clahe or local, not '" + contrast +
+                                   "'");
+  }
+  const std::pair<const char*, double*> reals[] = {
+      {"local-contrast-sigma", &o.query.local_contrast_sigma_px},
+      {"query-hessian", &o.query.hessian_threshold},
+      {"ratio", &o.matcher.ratio},
+      {"ransac-threshold", &o.similarity.ransac_threshold_px}};
+  for (const auto& [name, field] : reals) {
+    HELIMAP_ASSIGN_OR_RETURN(*field, args.GetDouble(name));
+  }
+  const std::pair<const char*, int*> ints[] = {{"query-max-features", &o.query.max_features},
+                                               {"checks", &o.matcher.checks},
+                                               {"min-inliers", &o.similarity.min_inliers},
+                                               {"max-candidates", &o.max_candidates}};
+  for (const auto& [name, field] : ints) {
+    HELIMAP_ASSIGN_OR_RETURN(const long long v, args.GetInt(name));
+    if (v < std::numeric_limits<int>::min() || v > std::numeric_limits<int>::max()) {
+      return Status::InvalidArgument(std::string("--") + name + " out of range");
+    }
+    *field = static_cast<int>(v);
+  }
+  o.estimate_pose = !args.Flag("no-pnp");
+  o.ground_ransac.enabled = !args.Flag("no-ground-ransac");
+  return o;  // Localizer::Open checks the values (its messages name the option's field).
 }
 
 std::string Dirname(const std::string& path) {

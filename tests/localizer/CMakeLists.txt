@@ -17,7 +17,7 @@ if(TARGET helimap_localizer_io)
     helimap_featuredb helimap_features opencv_imgcodecs)
   if(TARGET helimap_sim AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/sim_e2e_test.cc)
     helimap_add_test(localizer sim_e2e SRCS sim_e2e_test.cc DEPS helimap_localizer_oracle
-      helimap_sim LABELS e2e TIMEOUT 300)
+      helimap_sim nlohmann_json::nlohmann_json LABELS e2e TIMEOUT 300)
     add_dependencies(localizer_sim_e2e localizer)  # The test runs the CLI too.
   endif()
   # The real chain through the CLIs (simulate -> mapbuilder -> tiler -> localizer -> evaluate).

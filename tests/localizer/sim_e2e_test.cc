@@ -3,10 +3,12 @@
 // RoverTracker (bird's-eye matching, PnP, particle filter), then the `localizer sequence` CLI and
 // the simulator's `evaluate` on the same scene.
 #include <gtest/gtest.h>
+#include <sys/wait.h>
 
 #include <cmath>
 #include <cstdlib>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <sstream>
 #include <string>
 
@@ -156,6 +158,71 @@ TEST_F(SimEndToEnd, SequenceCliOutputIsScoredByEvaluate) {
   EXPECT_FALSE(r->converged_to_wrong_place);
   EXPECT_LT(r->median_position_m, 0.15);
   EXPECT_GE(r->recall_05_5, 85.0);
+}
+
+// Runs `localizer image` on rover frame 5 with extra arguments; returns the exit code and leaves
+// stdout in *out and stderr in *err.
+int RunImageCli(const std::string& dir, const std::string& extra, std::string* out,
+                std::string* err) {
+  const char* bin = std::getenv("HELIMAP_BIN_DIR");
+  if (bin == nullptr) return -1;
+  const std::string cmd = std::string(bin) + "/localizer image --map " + dir +
+                          "/oracle.hmap --image " + dir + "/rover/images/000005.png --json " +
+                          extra + " >" + dir + "/cli.out 2>" + dir + "/cli.err";
+  const int status = std::system(cmd.c_str());
+  auto o = ReadFileToString(dir + "/cli.out");
+  auto e = ReadFileToString(dir + "/cli.err");
+  *out = o.ok() ? *o : "";
+  *err = e.ok() ? *e : "";
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+TEST_F(SimEndToEnd, ImageCliAppliesTheQueryOptions) {
+  ASSERT_NE(std::getenv("HELIMAP_BIN_DIR"), nullptr) << "HELIMAP_BIN_DIR is set by CTest";
+  std::string out, err;
+  ASSERT_EQ(RunImageCli(*dir_, "", &out, &err), 0) << err;
+  const nlohmann::json base = nlohmann::json::parse(out);
+  EXPECT_TRUE(base["localized"].get<bool>());
+  EXPECT_FALSE(base["pose"].is_null());
+  const int features = base["num_query_features"].get<int>();
+  EXPECT_GT(features, 150);
+
+  // Fewer query points, no PnP, at most 2 candidates: all three visible in the output.
+  ASSERT_EQ(RunImageCli(*dir_, "--query-max-features 150 --no-pnp --max-candidates 2", &out, &err),
+            0)
+      << err;
+  const nlohmann::json few = nlohmann::json::parse(out);
+  EXPECT_LE(few["num_query_features"].get<int>(), 150);
+  EXPECT_TRUE(few["pose"].is_null());
+  EXPECT_LE(few["candidates"].size(), 2u);
+
+  // Weak-match rejection at an unreachable inlier count: honestly not localized (exit 3), and
+  // without PnP or the ground fallback nothing else gives a pose.
+  ASSERT_EQ(RunImageCli(*dir_, "--min-inliers 100000 --no-pnp --no-ground-ransac", &out, &err), 3)
+      << err;
+  const nlohmann::json none = nlohmann::json::parse(out);
+  EXPECT_FALSE(none["localized"].get<bool>());
+  EXPECT_TRUE(none["candidates"].empty());
+
+  // A stricter ratio test keeps fewer matches; a lower query threshold finds more points.
+  const int strict = RunImageCli(*dir_, "--ratio 0.6", &out, &err);
+  ASSERT_TRUE(strict == 0 || strict == 3) << err;  // Localized or honestly not.
+  EXPECT_LT(nlohmann::json::parse(out)["num_matches"].get<int>(), base["num_matches"].get<int>());
+  ASSERT_EQ(RunImageCli(*dir_, "--query-hessian 200 --query-max-features 0", &out, &err), 0) << err;
+  EXPECT_GT(nlohmann::json::parse(out)["num_query_features"].get<int>(), features);
+  // Local contrast normalization changes what is detected (on this same-sun frame it flattens the
+  // shading the map's descriptors saw and matches less: it is meant for a changed sun).
+  const int local = RunImageCli(*dir_, "--contrast local --local-contrast-sigma 4", &out, &err);
+  ASSERT_TRUE(local == 0 || local == 3) << err;
+  EXPECT_NE(nlohmann::json::parse(out)["num_query_features"].get<int>(), features);
+
+  // Bad values are refused with the option named.
+  EXPECT_NE(RunImageCli(*dir_, "--contrast sharpen", &out, &err), 0);
+  EXPECT_NE(err.find("--contrast"), std::string::npos) << err;
+  EXPECT_NE(RunImageCli(*dir_, "--checks many", &out, &err), 0);
+  EXPECT_NE(err.find("checks"), std::string::npos) << err;
+  EXPECT_NE(RunImageCli(*dir_, "--ratio 1.5", &out, &err), 0);
+  EXPECT_NE(err.find("ratio"), std::string::npos) << err;
 }
 
 }  // namespace
