@@ -6,13 +6,16 @@
 #include <limits>
 #include <numeric>
 #include <opencv2/core/utility.hpp>
-#include <queue>
 #include <sstream>
 #include <string>
 #include <utility>
 #include <vector>
 
 #include "base/checksum.h"
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 namespace helimap::features {
 namespace {
@@ -127,21 +130,76 @@ struct DescriptorSet {
   const uint8_t* Row(int i) const { return mat.ptr<uint8_t>(i); }
 };
 
-// Eight independent partial sums in a fixed order: IEEE-exact and identical on every machine (no
-// -ffast-math reassociation), yet vectorizable by the compiler.
-float L2SquaredFloat(const uint8_t* a, const uint8_t* b, int cols) {
-  const float* x = reinterpret_cast<const float*>(a);
-  const float* y = reinterpret_cast<const float*>(b);
+// Squared L2 of float rows in eight independent partial sums in a fixed order: lane k sums the
+// dimensions i = k (mod 8) of the first floor(cols / 8) * 8, the lanes are combined as
+// ((l0 + l1) + (l2 + l3)) + ((l4 + l5) + (l6 + l7)) and the remaining dimensions added in order.
+// IEEE-exact and identical on every machine (no -ffast-math reassociation, no fused multiply-add);
+// with SSE2 the eight lanes are two vectors of four, the same operations on the same values.
+struct Lanes8 {
+#if defined(__SSE2__)
+  __m128 lo = _mm_setzero_ps();
+  __m128 hi = _mm_setzero_ps();
+  void Add8(const float* x, const float* y) {
+    const __m128 d0 = _mm_sub_ps(_mm_loadu_ps(x), _mm_loadu_ps(y));
+    const __m128 d1 = _mm_sub_ps(_mm_loadu_ps(x + 4), _mm_loadu_ps(y + 4));
+    lo = _mm_add_ps(lo, _mm_mul_ps(d0, d0));
+    hi = _mm_add_ps(hi, _mm_mul_ps(d1, d1));
+  }
+  float Combine() const {
+    // [l0 + l1, l2 + l3, l4 + l5, l6 + l7].
+    const __m128 even = _mm_shuffle_ps(lo, hi, _MM_SHUFFLE(2, 0, 2, 0));
+    const __m128 odd = _mm_shuffle_ps(lo, hi, _MM_SHUFFLE(3, 1, 3, 1));
+    float pair[4];
+    _mm_storeu_ps(pair, _mm_add_ps(even, odd));
+    return (pair[0] + pair[1]) + (pair[2] + pair[3]);
+  }
+#else
   float lane[8] = {0, 0, 0, 0, 0, 0, 0, 0};
-  int i = 0;
-  for (; i + 8 <= cols; i += 8) {
+  void Add8(const float* x, const float* y) {
     for (int k = 0; k < 8; ++k) {
-      const float d = x[i + k] - y[i + k];
+      const float d = x[k] - y[k];
       lane[k] += d * d;
     }
   }
-  float sum =
-      ((lane[0] + lane[1]) + (lane[2] + lane[3])) + ((lane[4] + lane[5]) + (lane[6] + lane[7]));
+  float Combine() const {
+    return ((lane[0] + lane[1]) + (lane[2] + lane[3])) +
+           ((lane[4] + lane[5]) + (lane[6] + lane[7]));
+  }
+#endif
+};
+
+float L2SquaredFloat(const uint8_t* a, const uint8_t* b, int cols) {
+  const float* x = reinterpret_cast<const float*>(a);
+  const float* y = reinterpret_cast<const float*>(b);
+  Lanes8 lanes;
+  int i = 0;
+  for (; i + 8 <= cols; i += 8) lanes.Add8(x + i, y + i);
+  float sum = lanes.Combine();
+  for (; i < cols; ++i) {
+    const float d = x[i] - y[i];
+    sum += d * d;
+  }
+  return sum;
+}
+
+// L2SquaredFloat() with early abandoning (as FLANN's distance functors): every 16 dimensions the
+// lanes summed so far are combined as at the end; once that partial sum exceeds `bound` the
+// result can only be larger (every term is >= 0 and rounding is monotone), so it is returned as
+// is, a value > bound that the caller rejects. A distance that is completed is bit-identical to
+// L2SquaredFloat()'s.
+float L2SquaredFloatBounded(const float* x, const float* y, int cols, float bound) {
+  Lanes8 lanes;
+  int i = 0;
+  for (; i + 16 <= cols; i += 16) {
+    lanes.Add8(x + i, y + i);
+    lanes.Add8(x + i + 8, y + i + 8);
+    if (i + 16 < cols) {
+      const float partial = lanes.Combine();
+      if (partial > bound) return partial;
+    }
+  }
+  for (; i + 8 <= cols; i += 8) lanes.Add8(x + i, y + i);
+  float sum = lanes.Combine();
   for (; i < cols; ++i) {
     const float d = x[i] - y[i];
     sum += d * d;
@@ -152,6 +210,48 @@ float L2SquaredFloat(const uint8_t* a, const uint8_t* b, int cols) {
 float L2SquaredUint8(const uint8_t* a, const uint8_t* b, int cols) {
   int64_t sum = 0;
   for (int i = 0; i < cols; ++i) {
+    const int d = static_cast<int>(a[i]) - static_cast<int>(b[i]);
+    sum += d * d;
+  }
+  return static_cast<float>(sum);
+}
+
+// Sum of (a[i] - b[i])^2 over 16 bytes, in four exact int32 lanes.
+#if defined(__SSE2__)
+inline __m128i SquaredDiff16(const uint8_t* a, const uint8_t* b) {
+  const __m128i zero = _mm_setzero_si128();
+  const __m128i x = _mm_loadu_si128(reinterpret_cast<const __m128i*>(a));
+  const __m128i y = _mm_loadu_si128(reinterpret_cast<const __m128i*>(b));
+  const __m128i dlo = _mm_sub_epi16(_mm_unpacklo_epi8(x, zero), _mm_unpacklo_epi8(y, zero));
+  const __m128i dhi = _mm_sub_epi16(_mm_unpackhi_epi8(x, zero), _mm_unpackhi_epi8(y, zero));
+  return _mm_add_epi32(_mm_madd_epi16(dlo, dlo), _mm_madd_epi16(dhi, dhi));
+}
+inline int64_t HorizontalSum(__m128i v) {
+  int32_t lane[4];
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(lane), v);
+  return static_cast<int64_t>(lane[0]) + lane[1] + lane[2] + lane[3];
+}
+#endif
+
+// L2SquaredUint8() with early abandoning every 16 dimensions (exact integers: any partial sum
+// whose float exceeds `bound` proves the final one does).
+float L2SquaredUint8Bounded(const uint8_t* a, const uint8_t* b, int cols, float bound) {
+  int64_t sum = 0;
+  int i = 0;
+  for (; i + 16 <= cols; i += 16) {
+#if defined(__SSE2__)
+    sum += HorizontalSum(SquaredDiff16(a + i, b + i));
+#else
+    int32_t block = 0;
+    for (int k = 0; k < 16; ++k) {
+      const int d = static_cast<int>(a[i + k]) - static_cast<int>(b[i + k]);
+      block += d * d;
+    }
+    sum += block;
+#endif
+    if (i + 16 < cols && static_cast<float>(sum) > bound) return static_cast<float>(sum);
+  }
+  for (; i < cols; ++i) {
     const int d = static_cast<int>(a[i]) - static_cast<int>(b[i]);
     sum += d * d;
   }
@@ -200,7 +300,13 @@ struct Metric {
 // do not depend on the order in which candidates were visited.
 class KnnResult {
  public:
-  explicit KnnResult(int k) : k_(static_cast<size_t>(k)) { items_.reserve(k_ + 1); }
+  explicit KnnResult(int k) { Reset(k); }
+  // Empties the set for a new query, keeping the allocation.
+  void Reset(int k) {
+    k_ = static_cast<size_t>(k);
+    items_.clear();
+    items_.reserve(k_ + 1);
+  }
   bool full() const { return items_.size() >= k_; }
   float worst() const {
     return full() ? items_.back().first : std::numeric_limits<float>::infinity();
@@ -214,32 +320,8 @@ class KnnResult {
   const std::vector<std::pair<float, int>>& items() const { return items_; }
 
  private:
-  size_t k_;
+  size_t k_ = 1;
   std::vector<std::pair<float, int>> items_;
-};
-
-// Per-thread scratch: which train rows were already compared for the current query (a stamp per
-// row instead of a bitset so that resetting is O(1)).
-struct Scratch {
-  std::vector<uint32_t> stamp;
-  uint32_t generation = 0;
-  void Reset(int rows) {
-    if (stamp.size() != static_cast<size_t>(rows)) {
-      stamp.assign(static_cast<size_t>(rows), 0);
-      generation = 0;
-    }
-    if (++generation == 0) {
-      std::fill(stamp.begin(), stamp.end(), 0);
-      generation = 1;
-    }
-  }
-  // True the first time `i` is seen for the current query.
-  bool Visit(int i) {
-    uint32_t& s = stamp[static_cast<size_t>(i)];
-    if (s == generation) return false;
-    s = generation;
-    return true;
-  }
 };
 
 // A pending branch of a best-bin-first search: (priority, tree, node).
@@ -253,7 +335,125 @@ struct Branch {
     return node > o.node;
   }
 };
-using BranchQueue = std::priority_queue<Branch, std::vector<Branch>, std::greater<Branch>>;
+
+// A pending kd-tree branch, ordered as the documented search orders them: by distance, then tree,
+// then the node's id in the serialized tree. `key` packs that order into one integer (the bits of
+// a non-negative float grow with its value): distance bits << 32 | tree << 26 | node >> shift,
+// `node` settles what the shifted-out bits leave equal (shift = 0 unless a tree has more than
+// 2^26 nodes). `ref` is the node in the compact in-memory tree (KdTreeIndex::Packed: >= 0 an
+// internal node, < 0 the leaf of row ~ref).
+struct KdBranch {
+  uint64_t key;
+  int32_t node;
+  int32_t ref;
+  float distance() const {
+    const uint32_t bits = static_cast<uint32_t>(key >> 32);
+    float d = 0.0f;
+    std::memcpy(&d, &bits, 4);
+    return d;
+  }
+  int32_t tree() const { return static_cast<int32_t>((key >> 26) & 63u); }
+  bool operator<(const KdBranch& o) const { return key < o.key || (key == o.key && node < o.node); }
+  bool operator>(const KdBranch& o) const { return o < *this; }
+};
+
+// A binary min-heap of KdBranch with integer comparisons, over a caller-owned vector. Branches of
+// one search are distinct (a node is queued at most once), so the pop order is that of any
+// correct priority queue under the same order.
+class KdHeap {
+ public:
+  explicit KdHeap(std::vector<KdBranch>* storage) : v_(storage) {}
+  bool empty() const { return v_->empty(); }
+  void clear() { v_->clear(); }
+  void push(const KdBranch& x) {
+    v_->push_back(x);
+    KdBranch* h = v_->data();
+    size_t i = v_->size() - 1;
+    while (i > 0) {
+      const size_t parent = (i - 1) / 2;
+      if (!(x < h[parent])) break;
+      h[i] = h[parent];
+      i = parent;
+    }
+    h[i] = x;
+  }
+  KdBranch pop() {
+    KdBranch* h = v_->data();
+    const KdBranch top = h[0];
+    const KdBranch x = v_->back();
+    v_->pop_back();
+    const size_t n = v_->size();
+    size_t i = 0;
+    for (;;) {
+      size_t c = 2 * i + 1;
+      if (c >= n) break;
+      if (c + 1 < n && h[c + 1] < h[c]) ++c;
+      if (!(h[c] < x)) break;
+      h[i] = h[c];
+      i = c;
+    }
+    if (n > 0) h[i] = x;
+    return top;
+  }
+
+ private:
+  std::vector<KdBranch>* v_;
+};
+
+// A binary min-heap over a caller-owned vector (std::push_heap / pop_heap), so that a thread's
+// searches reuse one allocation. `T` must be totally ordered by operator>: the pop order is then
+// that of any correct priority queue.
+template <typename T>
+class MinHeap {
+ public:
+  explicit MinHeap(std::vector<T>* storage) : v_(storage) { v_->clear(); }
+  bool empty() const { return v_->empty(); }
+  const T& top() const { return v_->front(); }
+  void push(const T& item) {
+    v_->push_back(item);
+    std::push_heap(v_->begin(), v_->end(), std::greater<T>());
+  }
+  T pop() {
+    std::pop_heap(v_->begin(), v_->end(), std::greater<T>());
+    const T item = v_->back();
+    v_->pop_back();
+    return item;
+  }
+
+ private:
+  std::vector<T>* v_;
+};
+
+// Per-thread scratch, reused across queries: which train rows were already compared for the
+// current query (a bitset, small enough to stay in the L1/L2 cache; the words set by a query are
+// listed and cleared by the next Reset()), the branch heaps and the k-NN set.
+struct Scratch {
+  std::vector<uint64_t> visited;
+  std::vector<uint32_t> touched;  // Words of `visited` that are not zero.
+  std::vector<Branch> branches;
+  std::vector<KdBranch> kd_branches;
+  KnnResult result{1};
+  std::vector<Scratch> slots;  // One per query searched at the same time (SearchRows()).
+  void Reset(int rows) {
+    const size_t words = (static_cast<size_t>(rows) + 63) / 64;
+    if (visited.size() != words) {
+      visited.assign(words, 0);
+    } else {
+      for (uint32_t w : touched) visited[w] = 0;
+    }
+    touched.clear();
+  }
+  // True the first time `i` is seen for the current query.
+  bool Visit(int i) {
+    const uint32_t w = static_cast<uint32_t>(i) >> 6;
+    const uint64_t bit = uint64_t{1} << (static_cast<uint32_t>(i) & 63);
+    uint64_t& word = visited[w];
+    if (word & bit) return false;
+    if (word == 0) touched.push_back(w);
+    word |= bit;
+    return true;
+  }
+};
 
 // ------------------------------------------------------------------------------------------------
 // Index interface.
@@ -263,8 +463,31 @@ class NnIndex {
   // Searches the k nearest neighbours of `query`, comparing about `checks` descriptors.
   virtual void Search(const DescriptorSet& data, const Metric& metric, const uint8_t* query,
                       int checks, Scratch* scratch, KnnResult* result) const = 0;
+  // Searches the k nearest neighbours of query rows [begin, end), appended to out[q] as reported
+  // distances. The default calls Search() row by row; an index may interleave rows, with the same
+  // result for every row.
+  virtual void SearchRows(const DescriptorSet& data, const Metric& metric, const cv::Mat& queries,
+                          int begin, int end, int checks, int k, Scratch* scratch,
+                          std::vector<std::vector<Neighbor>>* out) const {
+    for (int q = begin; q < end; ++q) {
+      scratch->Reset(data.rows());
+      KnnResult& result = scratch->result;
+      result.Reset(k);
+      Search(data, metric, queries.ptr<uint8_t>(q), checks, scratch, &result);
+      AppendNeighbors(metric, result, &(*out)[static_cast<size_t>(q)]);
+    }
+  }
   // Appends the structure (algorithm-specific payload) to `out`.
   virtual void Serialize(ByteWriter* out) const = 0;
+
+ protected:
+  static void AppendNeighbors(const Metric& metric, const KnnResult& result,
+                              std::vector<Neighbor>* neighbors) {
+    neighbors->reserve(neighbors->size() + result.items().size());
+    for (const auto& [distance, row] : result.items()) {
+      neighbors->push_back(Neighbor{row, metric.ToReported(distance)});
+    }
+  }
 };
 
 class BruteForceIndex final : public NnIndex {
@@ -293,6 +516,13 @@ bool ReadIds(ByteReader* in, size_t count, std::vector<int32_t>* ids) {
 
 // ------------------------------------------------------------------------------------------------
 // Randomized kd-tree forest (FLANN's KDTreeIndex).
+//
+// The serialized trees (`Tree::nodes`, docs/features.md) hold leaves as nodes of their own. The
+// search runs on a compact copy (`Tree::packed`): internal nodes only, in the same (preorder)
+// order, 16 bytes each, the leaves' rows stored in their parents, so that a descent touches half
+// the memory and no leaf node. Node ids of the serialized tree are recomputed on the way down
+// (preorder: child a = id + 1, child b = id + 2 * leaves under a), so that pending branches are
+// ordered exactly as the documented search orders them.
 class KdTreeIndex final : public NnIndex {
  public:
   // A node: internal (dim >= 0) with children `a` < `b` ids greater than its own, or a leaf
@@ -303,26 +533,54 @@ class KdTreeIndex final : public NnIndex {
     int32_t a = 0;
     int32_t b = 0;
   };
+  // An internal node of the compact tree. Child a is the next packed node (when internal) or the
+  // leaf of row ~a (a < 0); for an internal child a, `a` holds the number of leaves under it.
+  // `b` is the packed index of child b (>= 0) or ~row of its leaf.
+  struct Packed {
+    float cut;
+    int32_t dim;
+    int32_t a;
+    int32_t b;
+  };
   struct Tree {
     std::vector<Node> nodes;  // nodes[0] is the root (when the set is not empty).
+    std::vector<Packed> packed;
+    int32_t root_ref = 0;  // 0 (packed[0]) or ~row when the root is a leaf.
   };
 
   static std::unique_ptr<KdTreeIndex> Build(const DescriptorSet& data, const Metric& metric,
                                             int num_trees, uint64_t seed) {
     auto index = std::make_unique<KdTreeIndex>();
     index->trees_.resize(static_cast<size_t>(num_trees));
+    // The build reads one dimension of many random rows at every split: a column-major copy keeps
+    // those reads within one column (rows * 4 bytes) instead of one cache line per row.
+    const int rows = data.rows();
+    const int cols = data.cols();
+    std::vector<float> columns(static_cast<size_t>(rows) * static_cast<size_t>(cols));
+    for (int r = 0; r < rows; ++r) {
+      const uint8_t* row = data.Row(r);
+      for (int d = 0; d < cols; ++d) {
+        columns[static_cast<size_t>(d) * static_cast<size_t>(rows) + static_cast<size_t>(r)] =
+            metric.Element(row, d);
+      }
+    }
     for (int t = 0; t < num_trees; ++t) {
       Rng rng = StreamRng(seed, static_cast<uint64_t>(t));
-      std::vector<int> ind(static_cast<size_t>(data.rows()));
+      std::vector<int> ind(static_cast<size_t>(rows));
       std::iota(ind.begin(), ind.end(), 0);
       // Randomize the order so that the mean is estimated on an unbiased sample (FLANN).
       for (size_t i = ind.size(); i > 1; --i) {
         std::swap(ind[i - 1], ind[rng.Uniform(static_cast<uint32_t>(i))]);
       }
       Tree& tree = index->trees_[static_cast<size_t>(t)];
-      if (!ind.empty())
-        index->Divide(data, metric, ind.data(), static_cast<int>(ind.size()), &rng, &tree);
+      tree.nodes.reserve(rows == 0 ? 0 : 2 * static_cast<size_t>(rows) - 1);
+      if (!ind.empty()) {
+        index->Divide(data, metric, columns.data(), ind.data(), static_cast<int>(ind.size()), &rng,
+                      &tree);
+      }
+      Pack(&tree);
     }
+    index->SetNodeShift();
     return index;
   }
 
@@ -359,7 +617,24 @@ class KdTreeIndex final : public NnIndex {
           }
         }
       }
+      // Preorder, as documented and as Build() writes: every subtree occupies the ids
+      // [id, id + size), child a = id + 1, child b = a + size(a).
+      std::vector<int32_t> size(num_nodes, 1);
+      for (uint32_t j = num_nodes; j-- > 0;) {
+        const Node& node = tree.nodes[j];
+        if (node.dim == -1) continue;
+        if (node.a != static_cast<int32_t>(j) + 1 ||
+            node.b != node.a + size[static_cast<size_t>(node.a)]) {
+          return Invalid("kd-tree nodes are not in preorder");
+        }
+        size[j] = 1 + size[static_cast<size_t>(node.a)] + size[static_cast<size_t>(node.b)];
+      }
+      if (num_nodes > 0 && size[0] != static_cast<int32_t>(num_nodes)) {
+        return Invalid("kd-tree nodes are not one tree in preorder");
+      }
+      Pack(&tree);
     }
+    index->SetNodeShift();
     return index;
   }
 
@@ -379,24 +654,264 @@ class KdTreeIndex final : public NnIndex {
   void Search(const DescriptorSet& data, const Metric& metric, const uint8_t* query, int checks,
               Scratch* scratch, KnnResult* result) const override {
     if (data.rows() == 0) return;
-    BranchQueue queue;
-    int checked = 0;
-    for (int t = 0; t < static_cast<int>(trees_.size()); ++t) {
-      SearchLevel(data, metric, query, t, 0, 0.0f, checks, &checked, &queue, scratch, result);
+    Probe probe;
+    probe.query = query;
+    probe.result = result;
+    probe.scratch = scratch;
+    probe.heap = &scratch->kd_branches;
+    probe.Start();
+    if (data.type == DescriptorType::kFloat32) {
+      while (Step<float>(data, checks, &probe)) {
+      }
+    } else {
+      while (Step<uint8_t>(data, checks, &probe)) {
+      }
     }
-    Branch branch{};
-    while (!queue.empty() && (checked < checks || !result->full())) {
-      branch = queue.top();
-      queue.pop();
-      SearchLevel(data, metric, query, branch.tree, branch.node, branch.distance, checks, &checked,
-                  &queue, scratch, result);
+  }
+
+  // Searches kInterleave query rows at a time, one memory-dependent step of each in turn (a node
+  // or a row, prefetched the step before), so that their cache misses overlap instead of
+  // following each other. Every row's sequence of steps is that of Search(): same result.
+  void SearchRows(const DescriptorSet& data, const Metric& metric, const cv::Mat& queries,
+                  int begin, int end, int checks, int k, Scratch* scratch,
+                  std::vector<std::vector<Neighbor>>* out) const override {
+    if (data.type == DescriptorType::kFloat32) {
+      SearchRowsT<float>(data, metric, queries, begin, end, checks, k, scratch, out);
+    } else {
+      SearchRowsT<uint8_t>(data, metric, queries, begin, end, checks, k, scratch, out);
     }
   }
 
  private:
-  // FLANN's divideTree/meanSplit/planeSplit.
-  int Divide(const DescriptorSet& data, const Metric& metric, int* ind, int count, Rng* rng,
-             Tree* tree) {
+  static constexpr int kInterleave = 8;
+
+  // The state of one query's best-bin-first search, advanced by Step().
+  struct Probe {
+    enum class Mode { kNext, kNode, kCompare };
+    const uint8_t* query = nullptr;
+    KnnResult* result = nullptr;
+    Scratch* scratch = nullptr;  // Visited rows.
+    std::vector<KdBranch>* heap = nullptr;
+    int checked = 0;
+    int next_tree = 0;  // Trees not yet descended from the root.
+    Mode mode = Mode::kNext;
+    // The current descent: tree, packed reference, serialized id, branch distance; the row to
+    // compare in kCompare.
+    int32_t tree = 0;
+    int32_t ref = 0;
+    int32_t id = 0;
+    float min_distance = 0.0f;
+    void Start() {
+      heap->clear();
+      checked = 0;
+      next_tree = 0;
+      mode = Mode::kNext;
+    }
+  };
+
+  // Squared L2 of a query and a train row, abandoned once above `bound` (see
+  // L2SquaredFloatBounded()).
+  static float Distance(const float* query, const uint8_t* row, int cols, float bound) {
+    return L2SquaredFloatBounded(query, reinterpret_cast<const float*>(row), cols, bound);
+  }
+  static float Distance(const uint8_t* query, const uint8_t* row, int cols, float bound) {
+    return L2SquaredUint8Bounded(query, row, cols, bound);
+  }
+
+  static void PrefetchRow(const DescriptorSet& data, int row) {
+    const uint8_t* p = data.Row(row);
+    const size_t bytes = static_cast<size_t>(data.cols()) * data.mat.elemSize();
+    for (size_t off = 0; off < bytes; off += 64) __builtin_prefetch(p + off);
+  }
+
+  // Advances `p` by one step and returns true, or returns false when its search has ended. The
+  // steps are those of the documented search (docs/features.md): descend every tree from the
+  // root, then, while fewer than `checks` rows were compared or fewer than k found, the pending
+  // branch of smallest (distance, tree, node); a descent stops when its branch is farther than
+  // the k-th neighbour, queues the far side of every split with FLANN's incremental
+  // (approximate) distance to that half-space, and compares its leaf's row (once per query).
+  template <typename T>
+  bool Step(const DescriptorSet& data, int checks, Probe* p) const {
+    const T* query = reinterpret_cast<const T*>(p->query);
+    KnnResult* result = p->result;
+    for (;;) {
+      switch (p->mode) {
+        case Probe::Mode::kCompare: {
+          const int row = ~p->ref;
+          result->Add(Distance(query, data.Row(row), data.cols(), result->worst()), row);
+          p->mode = Probe::Mode::kNext;
+          break;
+        }
+        case Probe::Mode::kNext: {
+          if (p->next_tree < static_cast<int>(trees_.size())) {
+            p->tree = p->next_tree++;
+            p->ref = trees_[static_cast<size_t>(p->tree)].root_ref;
+            p->id = 0;
+            p->min_distance = 0.0f;
+          } else if (!p->heap->empty() && (p->checked < checks || !result->full())) {
+            const KdBranch b = KdHeap(p->heap).pop();
+            p->tree = b.tree();
+            p->ref = b.ref;
+            p->id = b.node;
+            p->min_distance = b.distance();
+          } else {
+            return false;
+          }
+          if (p->min_distance > result->worst()) break;  // Stays kNext.
+          if (p->ref >= 0) {
+            __builtin_prefetch(&trees_[static_cast<size_t>(p->tree)].packed[p->ref]);
+            p->mode = Probe::Mode::kNode;
+            return true;
+          }
+          if (EnterLeaf(data, checks, p)) return true;
+          break;
+        }
+        case Probe::Mode::kNode: {
+          const Packed* nodes = trees_[static_cast<size_t>(p->tree)].packed.data();
+          KdHeap heap(p->heap);
+          const uint64_t tree_bits = static_cast<uint64_t>(p->tree) << 26;
+          for (;;) {
+            const Packed& node = nodes[p->ref];
+            const float diff = static_cast<float>(query[node.dim]) - node.cut;
+            const int32_t a_ref = node.a < 0 ? node.a : p->ref + 1;
+            const int32_t a_id = p->id + 1;
+            const int32_t b_id = p->id + 2 * (node.a < 0 ? 1 : node.a);
+            const bool near_a = diff < 0;
+            const int32_t other_ref = near_a ? node.b : a_ref;
+            const int32_t other_id = near_a ? b_id : a_id;
+            const int32_t next_ref = near_a ? a_ref : node.b;
+            p->id = near_a ? a_id : b_id;
+            const float other_distance = p->min_distance + diff * diff;
+            if (other_distance < result->worst()) {
+              uint32_t bits = 0;
+              std::memcpy(&bits, &other_distance, 4);
+              heap.push(KdBranch{(static_cast<uint64_t>(bits) << 32) | tree_bits |
+                                     (static_cast<uint32_t>(other_id) >> node_shift_),
+                                 other_id, other_ref});
+            }
+            const int32_t here = p->ref;
+            p->ref = next_ref;
+            if (next_ref < 0) break;
+            // The adjacent node is most likely in the cache line just read: no switch.
+            if (next_ref == here + 1) continue;
+            __builtin_prefetch(&nodes[next_ref]);
+            return true;
+          }
+          if (EnterLeaf(data, checks, p)) return true;
+          p->mode = Probe::Mode::kNext;
+          break;
+        }
+      }
+    }
+  }
+
+  // At the leaf ~p->ref: true (and kCompare, its row prefetched) when the row is to be compared.
+  static bool EnterLeaf(const DescriptorSet& data, int checks, Probe* p) {
+    p->mode = Probe::Mode::kNext;
+    if (p->checked >= checks && p->result->full()) return false;
+    const int row = ~p->ref;
+    if (!p->scratch->Visit(row)) return false;
+    ++p->checked;
+    PrefetchRow(data, row);
+    p->mode = Probe::Mode::kCompare;
+    return true;
+  }
+
+  template <typename T>
+  void SearchRowsT(const DescriptorSet& data, const Metric& metric, const cv::Mat& queries,
+                   int begin, int end, int checks, int k, Scratch* scratch,
+                   std::vector<std::vector<Neighbor>>* out) const {
+    if (data.rows() == 0 || begin >= end) return;
+    // One visited set, heap and k-NN set per slot.
+    if (scratch->slots.size() < static_cast<size_t>(kInterleave)) {
+      scratch->slots.resize(static_cast<size_t>(kInterleave));
+    }
+    Probe probes[kInterleave];
+    int query_of[kInterleave];
+    int active = 0;
+    int next = begin;
+    const auto load = [&](int slot) {
+      Scratch& s = scratch->slots[static_cast<size_t>(slot)];
+      s.Reset(data.rows());
+      s.result.Reset(k);
+      Probe& p = probes[slot];
+      p.query = queries.ptr<uint8_t>(next);
+      p.result = &s.result;
+      p.scratch = &s;
+      p.heap = &s.kd_branches;
+      p.Start();
+      query_of[slot] = next++;
+    };
+    for (; active < kInterleave && next < end; ++active) load(active);
+    while (active > 0) {
+      for (int slot = 0; slot < active;) {
+        if (Step<T>(data, checks, &probes[slot])) {
+          ++slot;
+          continue;
+        }
+        AppendNeighbors(metric, *probes[slot].result, &(*out)[static_cast<size_t>(query_of[slot])]);
+        if (next < end) {
+          load(slot);
+          ++slot;
+        } else {
+          // Move the last active slot here; its scratch moves with it.
+          --active;
+          if (slot != active) {
+            std::swap(scratch->slots[static_cast<size_t>(slot)],
+                      scratch->slots[static_cast<size_t>(active)]);
+            probes[slot] = probes[active];
+            query_of[slot] = query_of[active];
+            Scratch& s = scratch->slots[static_cast<size_t>(slot)];
+            probes[slot].result = &s.result;
+            probes[slot].scratch = &s;
+            probes[slot].heap = &s.kd_branches;
+          }
+        }
+      }
+    }
+  }
+
+  // Builds `packed` from `nodes` (which must be one tree in preorder).
+  static void Pack(Tree* tree) {
+    const std::vector<Node>& nodes = tree->nodes;
+    tree->packed.clear();
+    if (nodes.empty()) return;
+    if (nodes[0].dim == -1) {
+      tree->root_ref = ~nodes[0].a;
+      return;
+    }
+    const size_t n = nodes.size();
+    std::vector<int32_t> leaves(n, 1);
+    std::vector<int32_t> packed_id(n, -1);
+    int32_t next = 0;
+    for (size_t i = 0; i < n; ++i) {
+      if (nodes[i].dim != -1) packed_id[i] = next++;
+    }
+    for (size_t i = n; i-- > 0;) {
+      if (nodes[i].dim != -1) {
+        leaves[i] =
+            leaves[static_cast<size_t>(nodes[i].a)] + leaves[static_cast<size_t>(nodes[i].b)];
+      }
+    }
+    tree->packed.resize(static_cast<size_t>(next));
+    tree->root_ref = 0;
+    for (size_t i = 0; i < n; ++i) {
+      const Node& node = nodes[i];
+      if (node.dim == -1) continue;
+      const Node& a = nodes[static_cast<size_t>(node.a)];
+      const Node& b = nodes[static_cast<size_t>(node.b)];
+      Packed& p = tree->packed[static_cast<size_t>(packed_id[i])];
+      p.cut = node.cut;
+      p.dim = node.dim;
+      p.a = a.dim == -1 ? ~a.a : leaves[static_cast<size_t>(node.a)];
+      p.b = b.dim == -1 ? ~b.a : packed_id[static_cast<size_t>(node.b)];
+    }
+  }
+
+  // FLANN's divideTree/meanSplit/planeSplit. `columns` is the column-major copy of the rows
+  // (columns[d * rows + r] = element d of row r).
+  int Divide(const DescriptorSet& data, const Metric& metric, const float* columns, int* ind,
+             int count, Rng* rng, Tree* tree) {
     const int id = static_cast<int>(tree->nodes.size());
     tree->nodes.emplace_back();
     if (count == 1) {
@@ -406,38 +921,41 @@ class KdTreeIndex final : public NnIndex {
     const int cols = data.cols();
     // Mean and variance on the first (random) 100 points.
     const int samples = std::min(count, 100);
-    std::vector<double> mean(static_cast<size_t>(cols), 0.0);
-    std::vector<double> var(static_cast<size_t>(cols), 0.0);
-    for (int j = 0; j < samples; ++j) {
-      const uint8_t* row = data.Row(ind[j]);
-      for (int d = 0; d < cols; ++d) mean[static_cast<size_t>(d)] += metric.Element(row, d);
+    std::vector<double>& mean = build_mean_;
+    std::vector<double>& var = build_var_;
+    mean.assign(static_cast<size_t>(cols), 0.0);
+    var.assign(static_cast<size_t>(cols), 0.0);
+    if (data.type == DescriptorType::kFloat32) {
+      MeanAndVariance(reinterpret_cast<const float*>(data.mat.data), data.mat.step1(), ind, samples,
+                      cols, mean.data(), var.data());
+    } else {
+      MeanAndVariance(data.mat.data, data.mat.step1(), ind, samples, cols, mean.data(), var.data());
     }
-    for (double& m : mean) m /= samples;
-    for (int j = 0; j < samples; ++j) {
-      const uint8_t* row = data.Row(ind[j]);
-      for (int d = 0; d < cols; ++d) {
-        const double diff = metric.Element(row, d) - mean[static_cast<size_t>(d)];
-        var[static_cast<size_t>(d)] += diff * diff;
-      }
-    }
-    // One of the (up to) 5 dimensions of highest variance, at random (ties: lower dimension).
-    std::vector<int> dims(static_cast<size_t>(cols));
-    std::iota(dims.begin(), dims.end(), 0);
+    // One of the (up to) 5 dimensions of highest variance, at random (ties: lower dimension), in
+    // decreasing order (the order a partial sort gives). Dimensions are scanned in increasing
+    // order, so a later one goes before a kept one only with a strictly higher variance.
     const int top = std::min(cols, 5);
-    std::partial_sort(dims.begin(), dims.begin() + top, dims.end(), [&](int x, int y) {
-      if (var[static_cast<size_t>(x)] != var[static_cast<size_t>(y)]) {
-        return var[static_cast<size_t>(x)] > var[static_cast<size_t>(y)];
+    int dims[5] = {0, 0, 0, 0, 0};
+    int kept = 0;
+    for (int d = 0; d < cols; ++d) {
+      const double v = var[static_cast<size_t>(d)];
+      if (kept == top && !(v > var[static_cast<size_t>(dims[top - 1])])) continue;
+      int pos = kept < top ? kept++ : top - 1;
+      while (pos > 0 && v > var[static_cast<size_t>(dims[pos - 1])]) {
+        dims[pos] = dims[pos - 1];
+        --pos;
       }
-      return x < y;
-    });
+      dims[pos] = d;
+    }
     const int dim = dims[rng->Uniform(static_cast<uint32_t>(top))];
     const float cut = static_cast<float>(mean[static_cast<size_t>(dim)]);
+    const float* column = columns + static_cast<size_t>(dim) * static_cast<size_t>(data.rows());
     // planeSplit: [0, lim1) < cut, [lim1, lim2) == cut, [lim2, count) > cut.
     int left = 0;
     int right = count - 1;
     for (;;) {
-      while (left <= right && metric.Element(data.Row(ind[left]), dim) < cut) ++left;
-      while (left <= right && metric.Element(data.Row(ind[right]), dim) >= cut) --right;
+      while (left <= right && column[ind[left]] < cut) ++left;
+      while (left <= right && column[ind[right]] >= cut) --right;
       if (left > right) break;
       std::swap(ind[left], ind[right]);
       ++left;
@@ -446,8 +964,8 @@ class KdTreeIndex final : public NnIndex {
     const int lim1 = left;
     right = count - 1;
     for (;;) {
-      while (left <= right && metric.Element(data.Row(ind[left]), dim) <= cut) ++left;
-      while (left <= right && metric.Element(data.Row(ind[right]), dim) > cut) --right;
+      while (left <= right && column[ind[left]] <= cut) ++left;
+      while (left <= right && column[ind[right]] > cut) --right;
       if (left > right) break;
       std::swap(ind[left], ind[right]);
       ++left;
@@ -464,8 +982,8 @@ class KdTreeIndex final : public NnIndex {
     }
     // All remaining points identical along `dim`: split in the middle to stay balanced.
     if (lim1 == count || lim2 == 0) split = count / 2;
-    const int a = Divide(data, metric, ind, split, rng, tree);
-    const int b = Divide(data, metric, ind + split, count - split, rng, tree);
+    const int a = Divide(data, metric, columns, ind, split, rng, tree);
+    const int b = Divide(data, metric, columns, ind + split, count - split, rng, tree);
     Node& node = tree->nodes[static_cast<size_t>(id)];
     node.dim = dim;
     node.cut = cut;
@@ -474,31 +992,36 @@ class KdTreeIndex final : public NnIndex {
     return id;
   }
 
-  void SearchLevel(const DescriptorSet& data, const Metric& metric, const uint8_t* query, int t,
-                   int node_id, float min_distance, int checks, int* checked, BranchQueue* queue,
-                   Scratch* scratch, KnnResult* result) const {
-    if (min_distance > result->worst()) return;
-    const std::vector<Node>& nodes = trees_[static_cast<size_t>(t)].nodes;
-    for (;;) {
-      const Node& node = nodes[static_cast<size_t>(node_id)];
-      if (node.dim == -1) {
-        if (*checked >= checks && result->full()) return;
-        if (!scratch->Visit(node.a)) return;
-        ++*checked;
-        result->Add(metric(query, data.Row(node.a)), node.a);
-        return;
+  // Mean and (unnormalized) variance of each of `cols` dimensions over rows ind[0..samples), in
+  // double, summed in row order (FLANN's meanSplit).
+  template <typename T>
+  static void MeanAndVariance(const T* base, size_t row_step, const int* ind, int samples, int cols,
+                              double* mean, double* var) {
+    for (int j = 0; j < samples; ++j) {
+      const T* row = base + static_cast<size_t>(ind[j]) * row_step;
+      for (int d = 0; d < cols; ++d) mean[d] += static_cast<double>(row[d]);
+    }
+    for (int d = 0; d < cols; ++d) mean[d] /= samples;
+    for (int j = 0; j < samples; ++j) {
+      const T* row = base + static_cast<size_t>(ind[j]) * row_step;
+      for (int d = 0; d < cols; ++d) {
+        const double diff = static_cast<double>(row[d]) - mean[d];
+        var[d] += diff * diff;
       }
-      const float diff = metric.Element(query, node.dim) - node.cut;
-      const int best = diff < 0 ? node.a : node.b;
-      const int other = diff < 0 ? node.b : node.a;
-      // FLANN's incremental (approximate) distance to the other half-space.
-      const float other_distance = min_distance + diff * diff;
-      if (other_distance < result->worst()) queue->push(Branch{other_distance, t, other});
-      node_id = best;
     }
   }
 
+  // Sets node_shift_ so that every serialized node id >> node_shift_ fits in 26 bits (KdBranch).
+  void SetNodeShift() {
+    size_t max_nodes = 0;
+    for (const Tree& tree : trees_) max_nodes = std::max(max_nodes, tree.nodes.size());
+    node_shift_ = 0;
+    while ((max_nodes >> node_shift_) > (size_t{1} << 26)) ++node_shift_;
+  }
+
   std::vector<Tree> trees_;
+  int node_shift_ = 0;
+  std::vector<double> build_mean_, build_var_;  // Divide()'s scratch.
 };
 
 // ------------------------------------------------------------------------------------------------
@@ -614,14 +1137,13 @@ class HierarchicalIndex final : public NnIndex {
   void Search(const DescriptorSet& data, const Metric& metric, const uint8_t* query, int checks,
               Scratch* scratch, KnnResult* result) const override {
     if (data.rows() == 0) return;
-    BranchQueue queue;
+    MinHeap<Branch> queue(&scratch->branches);
     int checked = 0;
     for (int t = 0; t < static_cast<int>(trees_.size()); ++t) {
       FindNn(data, metric, query, t, 0, checks, &checked, &queue, scratch, result);
     }
     while (!queue.empty() && (checked < checks || !result->full())) {
-      const Branch branch = queue.top();
-      queue.pop();
+      const Branch branch = queue.pop();
       FindNn(data, metric, query, branch.tree, branch.node, checks, &checked, &queue, scratch,
              result);
     }
@@ -694,7 +1216,7 @@ class HierarchicalIndex final : public NnIndex {
   }
 
   void FindNn(const DescriptorSet& data, const Metric& metric, const uint8_t* query, int t,
-              int node_id, int checks, int* checked, BranchQueue* queue, Scratch* scratch,
+              int node_id, int checks, int* checked, MinHeap<Branch>* queue, Scratch* scratch,
               KnnResult* result) const {
     const Tree& tree = trees_[static_cast<size_t>(t)];
     for (;;) {
@@ -1025,15 +1547,7 @@ class Matcher::Impl {
       for (int c = range.start; c < range.end; ++c) {
         const int begin = static_cast<int>(static_cast<int64_t>(queries.rows) * c / chunks);
         const int end = static_cast<int>(static_cast<int64_t>(queries.rows) * (c + 1) / chunks);
-        for (int q = begin; q < end; ++q) {
-          scratch.Reset(data.rows());
-          KnnResult result(k);
-          index->Search(data, metric, queries.ptr<uint8_t>(q), options.checks, &scratch, &result);
-          std::vector<Neighbor>& neighbors = out[static_cast<size_t>(q)];
-          for (const auto& [distance, row] : result.items()) {
-            neighbors.push_back(Neighbor{row, metric.ToReported(distance)});
-          }
-        }
+        index->SearchRows(data, metric, queries, begin, end, options.checks, k, &scratch, &out);
       }
     });
     return out;

@@ -28,3 +28,11 @@ if(TARGET helimap_colmap_db)
                         ${PROJECT_BINARY_DIR}/bench)
   target_compile_options(registrator_prepare PRIVATE ${HELIMAP_WARNINGS})
 endif()
+
+# The descriptor search alone on a real package: kd-tree build and k-NN CPU time per query, exact
+# 1-NN agreement (bench/localizer/matcher_speed.cc).
+add_executable(matcher_speed matcher_speed.cc)
+target_link_libraries(matcher_speed PRIVATE helimap_localizer_io helimap_localizer helimap_featuredb
+                      helimap_base)
+set_target_properties(matcher_speed PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
+target_compile_options(matcher_speed PRIVATE ${HELIMAP_WARNINGS})

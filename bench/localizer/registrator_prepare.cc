@@ -355,6 +355,9 @@ int RunLocalize(int argc, const char* const* argv) {
   a.AddOption("scene", "scene folder", "", true);
   a.AddOption("map", "oracle package", "", true);
   a.AddOption("out", "per-query CSV to write", "", true);
+  a.AddOption("checks", "kd-tree checks per query feature (LocalizerOptions.matcher.checks)", "64");
+  a.AddOption("trees", "kd-trees when the index is built here (matcher.num_trees)", "4");
+  a.AddOption("max-features", "query features kept (query.max_features; -1 = the package's)", "-1");
   if (Status s = a.Parse(argc, argv, 2); !s.ok()) return ExitWithError(kProgram, s);
   cv::setNumThreads(1);
   const std::string scene = a.Get("scene");
@@ -364,13 +367,19 @@ int RunLocalize(int argc, const char* const* argv) {
   if (!queries.ok()) return ExitWithError(kProgram, queries.status());
   LocalizerOptions options;
   options.birds_eye = false;  // Nadir aerial queries: matched as they are.
+  options.matcher.checks = std::stoi(a.Get("checks"));
+  options.matcher.num_trees = std::stoi(a.Get("trees"));
+  options.query.max_features = std::stoi(a.Get("max-features"));
   const long rss_before_open = PeakRssKb();
   const double open_t0 = WallSeconds(), open_c0 = CpuSeconds();
   auto loc = Localizer::Open(a.Get("map"), options);
   if (!loc.ok()) return ExitWithError(kProgram, loc.status());
   const double open_s = WallSeconds() - open_t0, open_cpu_s = CpuSeconds() - open_c0;
   // Extraction alone, with the package's configuration (the oracle's), as the reference cost.
-  const features::FeatureExtractor extractor(testing::OracleMapOptions::DefaultFeatures());
+  // (With --max-features, the query's own extraction: the same cap.)
+  features::FeatureExtractor::Options alone = testing::OracleMapOptions::DefaultFeatures();
+  if (options.query.max_features >= 0) alone.max_features = options.query.max_features;
+  const features::FeatureExtractor extractor(alone);
   std::string csv =
       "name,localized,pnp,err_m,err_deg,total_ms,total_cpu_ms,extract_ms,alone_ms,alone_cpu_ms,"
       "match_ms,score_ms,pnp_ms,features,matches,pnp_inliers\n";

@@ -298,5 +298,82 @@ TEST(MatcherKdTree, LoadedIndexSearchesLikeTheReferenceAndFoundDistancesAreExact
   EXPECT_GE(exact_first, queries.rows * 95 / 100);
 }
 
+// Deterministic rows without floating-point randomness: an integer LCG, values / 64 (exact floats),
+// 16 clusters.
+cv::Mat LcgRows(int rows, int cols, uint32_t seed, bool u8) {
+  cv::Mat m(rows, cols, u8 ? CV_8U : CV_32F);
+  uint32_t x = seed;
+  const auto next = [&] {
+    x = x * 1664525u + 1013904223u;
+    return x >> 8;
+  };
+  for (int r = 0; r < rows; ++r) {
+    const uint32_t c = next() % 16;
+    for (int d = 0; d < cols; ++d) {
+      const int v = static_cast<int>((c * 37 + static_cast<uint32_t>(d) * 11) % 128) +
+                    static_cast<int>(next() % 64);
+      if (u8) {
+        m.at<uint8_t>(r, d) = static_cast<uint8_t>(v);
+      } else {
+        m.at<float>(r, d) = static_cast<float>(v) / 64.0f;
+      }
+    }
+  }
+  return m;
+}
+
+TEST(MatcherKdTree, BuildGivesTheTreesOfTheOriginalImplementation) {
+  // XXH3-64 of the serialized index as built by the implementation before the build was sped up
+  // (column-major split reads, typed mean/variance, top-5 selection without a sort; matcher.cc
+  // at e3c2d09): the trees, and so every stored blob and search result, are unchanged.
+  struct Golden {
+    bool u8;
+    int cols;
+    uint64_t hash;
+  };
+  for (const Golden g :
+       {Golden{false, 64, 0xa30f3cf2a1f04874ull}, Golden{true, 48, 0x814ad2dc053fbd87ull}}) {
+    SCOPED_TRACE(g.u8 ? "uint8" : "float32");
+    MatcherOptions o;
+    o.num_trees = 3;
+    o.seed = 11;
+    auto m = Matcher::Build(LcgRows(3000, g.cols, 7, g.u8),
+                            g.u8 ? DescriptorType::kUint8 : DescriptorType::kFloat32, o);
+    ASSERT_TRUE(m.ok());
+    auto blob = m->SerializeIndex();
+    ASSERT_TRUE(blob.ok());
+    EXPECT_EQ(blob->size(), 288056u);
+    EXPECT_EQ(Xxh3_64(blob->data(), blob->size()), g.hash);
+  }
+}
+
+TEST(MatcherKdTree, BlobsWhoseNodesAreNotInPreorderAreRejected) {
+  const cv::Mat train = ClusteredFloat(50, 16, 61);
+  MatcherOptions o;
+  o.num_trees = 1;
+  auto m = Matcher::Build(train, DescriptorType::kFloat32, o);
+  ASSERT_TRUE(m.ok());
+  auto blob = m->SerializeIndex();
+  ASSERT_TRUE(blob.ok());
+  // Move the root's child b one node later (still after a, inside the tree) and reseal: the
+  // per-node checks pass, but the layout is no longer a preorder.
+  std::vector<uint8_t> bad = *blob;
+  const size_t root = 80 + 4 + 4 + 4;  // Payload: reserved, tree count, node count.
+  uint32_t b = U32At(bad, root + 12);
+  ++b;
+  for (int i = 0; i < 4; ++i) bad[root + 12 + i] = static_cast<uint8_t>(b >> (8 * i));
+  // Reseal: payload checksum (offset 64) and header checksum (offset 72).
+  const auto put64 = [&](size_t off, uint64_t v) {
+    for (int i = 0; i < 8; ++i) bad[off + i] = static_cast<uint8_t>(v >> (8 * i));
+  };
+  put64(64, Xxh3_64(bad.data() + 80, bad.size() - 80));
+  put64(72, Xxh3_64(bad.data(), 72));
+  auto loaded = Matcher::Load(bad, train, DescriptorType::kFloat32, o);
+  ASSERT_FALSE(loaded.ok());
+  EXPECT_EQ(loaded.status().code(), StatusCode::kCorruption);
+  EXPECT_NE(loaded.status().message().find("preorder"), std::string::npos)
+      << loaded.status().ToString();
+}
+
 }  // namespace
 }  // namespace helimap::features
