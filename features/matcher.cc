@@ -357,49 +357,6 @@ struct KdBranch {
   bool operator>(const KdBranch& o) const { return o < *this; }
 };
 
-// A binary min-heap of KdBranch with integer comparisons, over a caller-owned vector. Branches of
-// one search are distinct (a node is queued at most once), so the pop order is that of any
-// correct priority queue under the same order.
-class KdHeap {
- public:
-  explicit KdHeap(std::vector<KdBranch>* storage) : v_(storage) {}
-  bool empty() const { return v_->empty(); }
-  void clear() { v_->clear(); }
-  void push(const KdBranch& x) {
-    v_->push_back(x);
-    KdBranch* h = v_->data();
-    size_t i = v_->size() - 1;
-    while (i > 0) {
-      const size_t parent = (i - 1) / 2;
-      if (!(x < h[parent])) break;
-      h[i] = h[parent];
-      i = parent;
-    }
-    h[i] = x;
-  }
-  KdBranch pop() {
-    KdBranch* h = v_->data();
-    const KdBranch top = h[0];
-    const KdBranch x = v_->back();
-    v_->pop_back();
-    const size_t n = v_->size();
-    size_t i = 0;
-    for (;;) {
-      size_t c = 2 * i + 1;
-      if (c >= n) break;
-      if (c + 1 < n && h[c + 1] < h[c]) ++c;
-      if (!(h[c] < x)) break;
-      h[i] = h[c];
-      i = c;
-    }
-    if (n > 0) h[i] = x;
-    return top;
-  }
-
- private:
-  std::vector<KdBranch>* v_;
-};
-
 // A binary min-heap over a caller-owned vector (std::push_heap / pop_heap), so that a thread's
 // searches reuse one allocation. `T` must be totally ordered by operator>: the pop order is then
 // that of any correct priority queue.
@@ -424,6 +381,78 @@ class MinHeap {
   std::vector<T>* v_;
 };
 
+// A radix heap (Ahuja, Mehlhorn, Orlin & Tarjan, JACM 1990) of KdBranch: O(1) pushes, pops in
+// key order (ties of `key` by node). It needs every pushed key >= the last popped one, which
+// best-bin-first guarantees: the root descents push before the first pop, and a descent from a
+// popped branch (d, tree t, node n) only queues branches (d' >= d, t, n' > n) of the same tree.
+// (Keys below the last popped one would wait in `under_` and be popped first, so the heap stays
+// exact for any push order; the kd-tree search never takes that path.)
+class RadixHeap {
+ public:
+  bool empty() const { return mask_ == 0 && under_.empty(); }
+  void clear() {
+    while (mask_ != 0) {
+      const int b = __builtin_ctzll(mask_);
+      buckets_[b].clear();
+      mask_ &= mask_ - 1;
+    }
+    top_.clear();
+    under_.clear();
+    last_ = 0;
+  }
+  void push(const KdBranch& x) {
+    if (x.key < last_) {
+      under_.push_back(x);
+      return;
+    }
+    Put(x);
+  }
+  KdBranch pop() {
+    if (!under_.empty()) {
+      size_t best = 0;
+      for (size_t i = 1; i < under_.size(); ++i) best = under_[i] < under_[best] ? i : best;
+      const KdBranch x = under_[best];
+      under_[best] = under_.back();
+      under_.pop_back();
+      return x;
+    }
+    if (top_.empty()) {
+      const int b = __builtin_ctzll(mask_);
+      std::vector<KdBranch>& bucket = buckets_[b];
+      uint64_t min_key = bucket[0].key;
+      for (const KdBranch& x : bucket) min_key = std::min(min_key, x.key);
+      last_ = min_key;
+      mask_ &= ~(uint64_t{1} << b);
+      for (const KdBranch& x : bucket) Put(x);
+      bucket.clear();
+    }
+    // top_ holds the branches whose key equals last_: the smallest node first.
+    size_t best = 0;
+    for (size_t i = 1; i < top_.size(); ++i) best = top_[i].node < top_[best].node ? i : best;
+    const KdBranch x = top_[best];
+    top_[best] = top_.back();
+    top_.pop_back();
+    return x;
+  }
+
+ private:
+  void Put(const KdBranch& x) {
+    if (x.key == last_) {
+      top_.push_back(x);
+      return;
+    }
+    const int b = 63 - __builtin_clzll(x.key ^ last_);
+    buckets_[b].push_back(x);
+    mask_ |= uint64_t{1} << b;
+  }
+  std::vector<KdBranch>
+      buckets_[64];              // Bucket b: keys whose highest bit differing from last_ is b.
+  uint64_t mask_ = 0;            // Non-empty buckets.
+  std::vector<KdBranch> top_;    // Keys equal to last_.
+  std::vector<KdBranch> under_;  // Keys below last_ (equal distance, smaller tree/node).
+  uint64_t last_ = 0;
+};
+
 // Per-thread scratch, reused across queries: which train rows were already compared for the
 // current query (a bitset, small enough to stay in the L1/L2 cache; the words set by a query are
 // listed and cleared by the next Reset()), the branch heaps and the k-NN set.
@@ -431,7 +460,7 @@ struct Scratch {
   std::vector<uint64_t> visited;
   std::vector<uint32_t> touched;  // Words of `visited` that are not zero.
   std::vector<Branch> branches;
-  std::vector<KdBranch> kd_branches;
+  RadixHeap kd_branches;
   KnnResult result{1};
   std::vector<Scratch> slots;  // One per query searched at the same time (SearchRows()).
   void Reset(int rows) {
@@ -691,7 +720,7 @@ class KdTreeIndex final : public NnIndex {
     const uint8_t* query = nullptr;
     KnnResult* result = nullptr;
     Scratch* scratch = nullptr;  // Visited rows.
-    std::vector<KdBranch>* heap = nullptr;
+    RadixHeap* heap = nullptr;
     int checked = 0;
     int next_tree = 0;  // Trees not yet descended from the root.
     Mode mode = Mode::kNext;
@@ -749,7 +778,7 @@ class KdTreeIndex final : public NnIndex {
             p->id = 0;
             p->min_distance = 0.0f;
           } else if (!p->heap->empty() && (p->checked < checks || !result->full())) {
-            const KdBranch b = KdHeap(p->heap).pop();
+            const KdBranch b = p->heap->pop();
             p->tree = b.tree();
             p->ref = b.ref;
             p->id = b.node;
@@ -768,7 +797,7 @@ class KdTreeIndex final : public NnIndex {
         }
         case Probe::Mode::kNode: {
           const Packed* nodes = trees_[static_cast<size_t>(p->tree)].packed.data();
-          KdHeap heap(p->heap);
+          RadixHeap& heap = *p->heap;
           const uint64_t tree_bits = static_cast<uint64_t>(p->tree) << 26;
           for (;;) {
             const Packed& node = nodes[p->ref];
