@@ -5,7 +5,9 @@
 #   bench/localizer/registrator_bench.sh [BUILD_DIR] [OUT_DIR]
 # Environment: SURVEY_SIDE (m, 96 -> ~1400 stills; 68 -> ~700), QUERIES (24), NEIGHBORS (map pairs
 # per still, 8), NEAREST (map stills matched per query, 10), SEED (1), PREP_THREADS (threads for
-# the untimed map preparation, 2). Steps already done (their outputs exist) are skipped.
+# the untimed map preparation, 2), CHECKS (kd-tree checks of our search, 64 = the localizer's
+# default), MAX_FEATURES (query features kept, -1 = the package's). Steps already done (their
+# outputs exist) are skipped.
 #
 # Map side (not timed): the scene; our oracle package of all stills; COLMAP's map = its own SIFT
 # (feature_extractor), the TRUE poses, matches of each still with its NEIGHBORS nearest stills
@@ -13,7 +15,9 @@
 # Query side (timed with /usr/bin/time, one thread): COLMAP extracts the queries into the same
 # database, matches each against its NEAREST map stills chosen by the TRUE position (it has no
 # retrieval without a vocabulary tree: a generous lower bound on its cost), and image_registrator
-# registers them; ours runs LocalizeImage (no prior) on each query.
+# registers them; ours runs LocalizeImage (no prior) on each query, on the oracle package as is
+# (its index built on the first query) and on the package `tiler build` makes of it (one tile,
+# raw rows, the kd-tree stored: what a rover ships, no index build).
 set -euo pipefail
 root="$(cd "$(dirname "$0")/../.." && pwd)"
 build="${1:-$root/build}"
@@ -24,8 +28,12 @@ neighbors="${NEIGHBORS:-8}"
 nearest="${NEAREST:-10}"
 seed="${SEED:-1}"
 prep_threads="${PREP_THREADS:-2}"
+checks="${CHECKS:-64}"
+max_features="${MAX_FEATURES:--1}"
 prep="$build/bench/registrator_prepare"
+tiler="$build/bin/tiler"
 [ -x "$prep" ] || { echo "registrator_prepare not built in $build/bench" >&2; exit 1; }
+[ -x "$tiler" ] || { echo "tiler not built in $build/bin" >&2; exit 1; }
 command -v colmap >/dev/null || { echo "colmap not found" >&2; exit 1; }
 [ -x /usr/bin/time ] || { echo "/usr/bin/time not found (apt-get install time)" >&2; exit 1; }
 export QT_QPA_PLATFORM=offscreen
@@ -118,8 +126,18 @@ if [ ! -f "$col/reg_model/images.bin" ]; then
     --input_path "$col/tri_model" --output_path "$col/reg_model" --Mapper.num_threads 1
 fi
 "$prep" score --scene "$scene" --model "$col/reg_model" --out "$out/colmap.csv"
-log "our localizer on the queries (one thread)"
-"$prep" localize --scene "$scene" --map "$out/map.hmap" --out "$out/ours.csv" \
-  >"$out/localize.log" 2>&1 || { echo "localize failed, see $out/localize.log" >&2; exit 1; }
-"$prep" table --ours "$out/ours.csv" --colmap "$out/colmap.csv" --times "$times" \
-  --map-images "$map_images" | tee "$out/table.md"
+rm -f "$out/table.md"
+if [ ! -f "$out/tiled.hmap" ]; then
+  log "tiling the oracle package (one tile, raw rows, stored kd-tree)"
+  "$tiler" build "$out/map.hmap" --out "$out/tiled.hmap" --tile-size 100000 --compress none \
+    >"$out/tiler.log" 2>&1 || { echo "tiler failed, see $out/tiler.log" >&2; exit 1; }
+fi
+for pkg in map tiled; do
+  log "our localizer on the queries, $pkg.hmap (one thread, checks $checks)"
+  "$prep" localize --scene "$scene" --map "$out/$pkg.hmap" --out "$out/ours_$pkg.csv" \
+    --checks "$checks" --max-features "$max_features" >"$out/localize_$pkg.log" 2>&1 ||
+    { echo "localize failed, see $out/localize_$pkg.log" >&2; exit 1; }
+  echo "## ours on $pkg.hmap" | tee -a "$out/table.md"
+  "$prep" table --ours "$out/ours_$pkg.csv" --colmap "$out/colmap.csv" --times "$times" \
+    --map-images "$map_images" | tee -a "$out/table.md"
+done
