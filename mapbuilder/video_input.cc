@@ -101,10 +101,12 @@ Expected<KeyframeResult> SelectKeyframes(const std::string& video_path, const st
     result.keyframes.push_back(k);
     return Status::Ok();
   };
+  size_t key_corners = 0;  // Corners found at the last keyframe.
   auto reset_tracks = [&](const cv::Mat& small) {
     key_pts.clear();
     cv::goodFeaturesToTrack(small, key_pts, options.max_corners, 0.01, 8.0);
     cur_pts = key_pts;
+    key_corners = key_pts.size();
   };
 
   cv::Mat frame;
@@ -209,7 +211,10 @@ Expected<KeyframeResult> SelectKeyframes(const std::string& video_path, const st
       }
     }
     prev_small = small;
-    const bool lost = alive < options.min_track_fraction * options.max_corners || alive < 12;
+    // Lost: too few of the keyframe's own corners survive (a 256x192 frame has fewer corners than
+    // max_corners, so a fraction of max_corners read every frame as lost: all became keyframes).
+    const bool lost =
+        alive < options.min_track_fraction * static_cast<double>(key_corners) || alive < 12;
     if (lost && alive < 12) overlap = std::min(overlap, options.min_overlap);
     if (overlap > 0.995 && !lost) {
       ++result.frames_duplicate;

@@ -22,14 +22,14 @@ namespace helimap {
 namespace mapbuilder {
 
 struct KeyframeOptions {
-  double target_overlap = 0.80;     // Take a keyframe when overlap with the last one drops below.
+  double target_overlap = 0.90;     // Take a keyframe when overlap with the last one drops below.
   double min_overlap = 0.55;        // Never let the overlap fall below this waiting for sharpness.
   double blur_ratio = 0.5;          // Sharpness below this x recent median: blurred, skipped.
   double black_mean_level = 12.0;   // Mean grey below this (0..255): black frame.
   double flat_stddev_level = 4.0;   // Grey standard deviation below this: flat frame.
   int analysis_width = 480;         // Frames are analysed at this width, pixels.
   int max_corners = 400;            // Corners tracked from each keyframe.
-  double min_track_fraction = 0.3;  // Fewer surviving tracks: force a keyframe.
+  double min_track_fraction = 0.3;  // Fewer of the keyframe's corners tracked: force a keyframe.
   int max_keyframes = 0;            // Stop after N keyframes; 0 = no limit.
   int frame_step = 1;               // Analyse every N-th frame (1 = all).
   Status Check() const;

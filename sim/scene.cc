@@ -1,10 +1,18 @@
 #include "sim/scene.h"
 
+#include <fcntl.h>
+#include <pthread.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
+#include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
+#include <cstring>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -84,6 +92,155 @@ std::string GeoRow(const std::string& key, double time_s, const SceneOptions& o,
          Fixed(alt, 3) + "\n";
 }
 
+// Words of `text` separated by single spaces.
+std::vector<std::string> Split(const std::string& text) {
+  std::vector<std::string> words;
+  std::stringstream ss(text);
+  std::string w;
+  while (ss >> w) words.push_back(w);
+  return words;
+}
+
+// The path of the executable `name` (itself when it contains a '/', else found in PATH), or "".
+std::string FindExecutable(const std::string& name) {
+  if (name.empty()) return "";
+  if (name.find('/') != std::string::npos) return access(name.c_str(), X_OK) == 0 ? name : "";
+  const char* path = std::getenv("PATH");
+  std::stringstream dirs(path ? path : "/usr/bin:/bin");
+  std::string d;
+  while (std::getline(dirs, d, ':')) {
+    const std::string candidate = (d.empty() ? "." : d) + "/" + name;
+    if (access(candidate.c_str(), X_OK) == 0) return candidate;
+  }
+  return "";
+}
+
+// Encodes 8-bit BGR frames to an MP4 by piping them to the ffmpeg command-line tool (raw video on
+// its stdin). OpenCV 4.6's writer hard-codes x264's CRF 23 and has no property to change it (its
+// OPENCV_FFMPEG_WRITER_OPTIONS only selects hardware acceleration), so the simulator drives
+// ffmpeg itself to record at a camera-like quality. stderr goes to `path`.log, quoted on failure.
+class FfmpegPipe {
+ public:
+  FfmpegPipe() = default;
+  FfmpegPipe(const FfmpegPipe&) = delete;
+  FfmpegPipe& operator=(const FfmpegPipe&) = delete;
+  ~FfmpegPipe() {
+    if (pid_ > 0) (void)Close();
+  }
+
+  Status Open(const std::string& executable, const std::vector<std::string>& args,
+              const std::string& path, int width, int height) {
+    width_ = width;
+    height_ = height;
+    path_ = path;
+    log_path_ = path + ".log";
+    int fds[2];
+    if (pipe2(fds, O_CLOEXEC) != 0)
+      return Status::IoError(path + ": cannot create a pipe to ffmpeg");
+    std::vector<char*> argv;
+    argv.push_back(const_cast<char*>(executable.c_str()));
+    for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    // posix_spawn rather than fork: the renderer's threads and the terrain's memory stay put.
+    posix_spawn_file_actions_t actions;
+    posix_spawn_file_actions_init(&actions);
+    posix_spawn_file_actions_adddup2(&actions, fds[0], 0);
+    posix_spawn_file_actions_addclose(&actions, fds[0]);
+    posix_spawn_file_actions_addclose(&actions, fds[1]);
+    posix_spawn_file_actions_addopen(&actions, 1, log_path_.c_str(), O_WRONLY | O_CREAT | O_TRUNC,
+                                     0644);
+    posix_spawn_file_actions_adddup2(&actions, 1, 2);
+    pid_t pid = -1;
+    const int err = posix_spawn(&pid, executable.c_str(), &actions, nullptr, argv.data(), environ);
+    posix_spawn_file_actions_destroy(&actions);
+    close(fds[0]);
+    if (err != 0) {
+      close(fds[1]);
+      return Status::IoError(path + ": cannot start " + executable + ": " + std::strerror(err));
+    }
+    fd_ = fds[1];
+    pid_ = pid;
+    return Status::Ok();
+  }
+
+  // Writes one frame; an error when ffmpeg has gone away (its log is quoted by Close()).
+  Status Write(const cv::Mat& bgr) {
+    if (fd_ < 0) return Status::IoError(path_ + ": ffmpeg pipe is closed");
+    if (bgr.type() != CV_8UC3 || bgr.cols != width_ || bgr.rows != height_) {
+      return Status::InvalidArgument(path_ + ": frame size or type differs from the video's");
+    }
+    // A dead ffmpeg must give EPIPE, not kill the process with SIGPIPE: block the signal in this
+    // thread while writing and discard one that became pending.
+    sigset_t pipe_set, old_set;
+    sigemptyset(&pipe_set);
+    sigaddset(&pipe_set, SIGPIPE);
+    pthread_sigmask(SIG_BLOCK, &pipe_set, &old_set);
+    bool ok = true;
+    for (int r = 0; r < bgr.rows && ok; ++r) {
+      const char* p = reinterpret_cast<const char*>(bgr.ptr(r));
+      size_t left = static_cast<size_t>(bgr.cols) * 3;
+      while (left > 0) {
+        const ssize_t n = write(fd_, p, left);
+        if (n < 0 && errno == EINTR) continue;
+        if (n <= 0) {
+          ok = false;
+          break;
+        }
+        p += n;
+        left -= static_cast<size_t>(n);
+      }
+    }
+    sigset_t pending;
+    sigpending(&pending);
+    if (sigismember(&pending, SIGPIPE)) {
+      const timespec zero{0, 0};
+      sigtimedwait(&pipe_set, nullptr, &zero);
+    }
+    pthread_sigmask(SIG_SETMASK, &old_set, nullptr);
+    if (!ok) {
+      close(fd_);
+      fd_ = -1;
+      return Status::IoError(path_ + ": ffmpeg stopped reading frames" + LogTail());
+    }
+    return Status::Ok();
+  }
+
+  // Closes the pipe and waits for ffmpeg; an error naming its exit status and its log's tail.
+  Status Close() {
+    if (fd_ >= 0) close(fd_);
+    fd_ = -1;
+    if (pid_ <= 0) return Status::Ok();
+    int status = 0;
+    while (waitpid(pid_, &status, 0) < 0 && errno == EINTR) {
+    }
+    pid_ = -1;
+    Status result = Status::Ok();
+    if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) {
+      result = Status::IoError(path_ + ": ffmpeg failed (" +
+                               (WIFEXITED(status) ? "exit " + std::to_string(WEXITSTATUS(status))
+                                                  : std::string("killed by a signal")) +
+                               ")" + LogTail());
+    }
+    std::remove(log_path_.c_str());
+    return result;
+  }
+
+ private:
+  std::string LogTail() const {
+    auto text = ReadFileToString(log_path_);
+    if (!text.ok() || text->empty()) return "";
+    std::string t = *text;
+    while (!t.empty() && (t.back() == '\n' || t.back() == '\r')) t.pop_back();
+    if (t.size() > 300) t = "..." + t.substr(t.size() - 300);
+    return ": " + t;
+  }
+
+  int fd_ = -1;
+  pid_t pid_ = -1;
+  int width_ = 0, height_ = 0;
+  std::string path_, log_path_;
+};
+
 nlohmann::json Georef(double a, double b, double c, double d, double e, double f) {
   return nlohmann::json::array({a, b, c, d, e, f});
 }
@@ -110,6 +267,9 @@ Status SceneOptions::Check() const {
   HELIMAP_RETURN_IF_ERROR(render.Check());
   if (!(video_scale > 0.05) || video_scale > 1.0) {
     return Status::InvalidArgument("scene: video_scale must be in (0.05, 1]");
+  }
+  if (video_crf < 0 || video_crf > 51) {
+    return Status::InvalidArgument("scene: video_crf must be in [0, 51]");
   }
   if (!(ortho_gsd_m > 0.0) || !(orbital_gsd_m >= ortho_gsd_m)) {
     return Status::InvalidArgument("scene: need 0 < ortho_gsd_m <= orbital_gsd_m");
@@ -153,7 +313,9 @@ Expected<SceneOptions> SceneOptions::FromPreset(const std::string& preset, Terra
     o.survey.altitude_m = 3.5;
     o.survey.forward_overlap = 0.8;
     o.survey.side_overlap = 0.7;
-    o.survey.video_fps = 1.0;
+    // 4 frames/s (14 px of motion per 256x192 frame) leaves the keyframe selector frames to
+    // choose from at 90 % overlap; at 1 frame/s every frame had to be a keyframe (~70 % overlap).
+    o.survey.video_fps = 4.0;
     o.rover.steps = 30;
     o.rover.step_m = 0.15;
     o.rover.x0_m = o.rover.y0_m = 2.5;
@@ -282,25 +444,57 @@ Expected<SceneSummary> WriteScene(const SceneOptions& options, const std::string
     const double fps = o.survey.video_fps;
     std::string final_path = dir + "/aerial/video.mp4";
     std::string tmp_path = dir + "/aerial/.video.tmp-" + std::to_string(getpid()) + ".mp4";
+    // H.264 keeps the fine ground texture that MPEG-4 part 2 at OpenCV's default bit rate smears
+    // (docs/mapbuilder.md). First choice: ffmpeg's libx264 at video_crf (one encoder thread, so
+    // that the bytes do not depend on the machine's core count); without ffmpeg, OpenCV's writer:
+    // H.264 at its fixed CRF 23, then MPEG-4 part 2, then Motion JPEG in an AVI.
+    // libx264 needs even frame sizes (4:2:0 chroma); OpenCV's writer takes odd ones too.
+    const bool even = vcam.width % 2 == 0 && vcam.height % 2 == 0;
+    const std::string ffmpeg = even ? FindExecutable(o.video_ffmpeg) : "";
+    FfmpegPipe pipe;
     cv::VideoWriter writer;
-    // H.264 (libx264 through OpenCV's FFmpeg backend) keeps the fine ground texture that MPEG-4
-    // part 2 at OpenCV's default bit rate smears (docs/mapbuilder.md: the codec cost the video map
-    // ~2.4x); MPEG-4 part 2, then Motion JPEG in an AVI, where no H.264 encoder is built in.
-    writer.open(tmp_path, cv::VideoWriter::fourcc('a', 'v', 'c', '1'), fps,
-                cv::Size(vcam.width, vcam.height));
-    if (!writer.isOpened()) {
-      writer.open(tmp_path, cv::VideoWriter::fourcc('m', 'p', '4', 'v'), fps,
+    std::string codec, encoder_options;
+    if (!ffmpeg.empty()) {
+      const std::string x264 =
+          "-preset medium -crf " + std::to_string(o.video_crf) + " -threads 1 -pix_fmt yuv420p";
+      const std::string size = std::to_string(vcam.width) + "x" + std::to_string(vcam.height);
+      std::vector<std::string> args =
+          Split("-hide_banner -loglevel error -nostdin -y -f rawvideo -pix_fmt bgr24 -s " + size +
+                " -framerate " + Num(fps) + " -i - -an -c:v libx264 " + x264 +
+                " -fflags +bitexact -f mp4");
+      args.push_back(tmp_path);  // Last and on its own: a path may contain spaces.
+      HELIMAP_RETURN_IF_ERROR(pipe.Open(ffmpeg, args, tmp_path, vcam.width, vcam.height));
+      codec = "h264";
+      encoder_options = "ffmpeg libx264 " + x264;
+    } else {
+      if (!o.video_ffmpeg.empty()) {
+        HLOG(WARNING) << (even ? o.video_ffmpeg + " not found"
+                               : std::string("odd video frame size"))
+                      << ": the video is encoded by OpenCV (H.264 at x264's CRF 23)";
+      }
+      codec = "h264";
+      encoder_options = "opencv avc1 (x264 crf 23)";
+      writer.open(tmp_path, cv::VideoWriter::fourcc('a', 'v', 'c', '1'), fps,
                   cv::Size(vcam.width, vcam.height));
+      if (!writer.isOpened()) {
+        codec = "mpeg4";
+        encoder_options = "opencv mp4v";
+        writer.open(tmp_path, cv::VideoWriter::fourcc('m', 'p', '4', 'v'), fps,
+                    cv::Size(vcam.width, vcam.height));
+      }
+      if (!writer.isOpened()) {
+        codec = "mjpeg";
+        encoder_options = "opencv MJPG";
+        final_path = dir + "/aerial/video.avi";
+        tmp_path = dir + "/aerial/.video.tmp-" + std::to_string(getpid()) + ".avi";
+        writer.open(tmp_path, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), fps,
+                    cv::Size(vcam.width, vcam.height));
+      }
     }
-    if (!writer.isOpened()) {
-      final_path = dir + "/aerial/video.avi";
-      tmp_path = dir + "/aerial/.video.tmp-" + std::to_string(getpid()) + ".avi";
-      writer.open(tmp_path, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), fps,
-                  cv::Size(vcam.width, vcam.height));
-    }
-    if (!writer.isOpened()) {
+    if (ffmpeg.empty() && !writer.isOpened()) {
       HLOG(WARNING) << dir
-                    << "/aerial: cannot open a video writer (mp4v or MJPG); no video written";
+                    << "/aerial: cannot open a video writer (ffmpeg, avc1, mp4v or MJPG); no "
+                       "video written";
     } else {
       Progress progress("rendering video frames",
                         static_cast<long long>(scene.survey.video.size()));
@@ -308,21 +502,44 @@ Expected<SceneSummary> WriteScene(const SceneOptions& options, const std::string
         const RenderResult r =
             RenderPerspective(terrain, *scene.aerial_shadow, vcam, tp.cam_from_world, o.render,
                               Hash3(o.seed, 0x71D, tp.index));
-        writer.write(r.image);
+        if (!ffmpeg.empty()) {
+          const Status st = pipe.Write(r.image);
+          if (!st.ok()) {
+            (void)pipe.Close();
+            std::remove(tmp_path.c_str());
+            return st;
+          }
+        } else {
+          writer.write(r.image);
+        }
         progress.Increment();
       }
-      writer.release();
+      if (!ffmpeg.empty()) {
+        const Status st = pipe.Close();
+        if (!st.ok()) {
+          std::remove(tmp_path.c_str());
+          return st;
+        }
+      } else {
+        writer.release();
+      }
       if (std::rename(tmp_path.c_str(), final_path.c_str()) != 0) {
         std::remove(tmp_path.c_str());
         return Status::IoError(final_path + ": cannot rename the encoded video into place");
       }
       if (FILE* f = std::fopen(final_path.c_str(), "rb")) {
         std::fseek(f, 0, SEEK_END);
-        out.AddBytes(static_cast<uint64_t>(std::max(0L, std::ftell(f))));
+        summary.video_bytes = static_cast<uint64_t>(std::max(0L, std::ftell(f)));
+        out.AddBytes(summary.video_bytes);
         std::fclose(f);
       }
+      const double pixels = static_cast<double>(vcam.width) * vcam.height *
+                            static_cast<double>(scene.survey.video.size());
+      summary.video_bits_per_pixel = pixels > 0 ? 8.0 * summary.video_bytes / pixels : 0.0;
       summary.video_frames = static_cast<int>(scene.survey.video.size());
       summary.video_path = final_path;
+      summary.video_codec = codec;
+      summary.video_encoder_options = encoder_options;
     }
   }
 
@@ -496,6 +713,18 @@ Expected<SceneSummary> WriteScene(const SceneOptions& options, const std::string
                  {"rover_frames", static_cast<int>(scene.traverse.size())},
                  {"rocks", summary.rocks},
                  {"craters", summary.craters}};
+  if (summary.video_path.empty()) {
+    j["video_encoding"] = nullptr;
+  } else {
+    const CameraModel vcam = o.aerial_camera.Scaled(o.video_scale);
+    j["video_encoding"] = {{"codec", summary.video_codec},
+                           {"encoder", summary.video_encoder_options},
+                           {"fps", o.survey.video_fps},
+                           {"width", vcam.width},
+                           {"height", vcam.height},
+                           {"bytes", summary.video_bytes},
+                           {"bits_per_pixel", summary.video_bits_per_pixel}};
+  }
   j["video"] = summary.video_path.empty()
                    ? nlohmann::json(nullptr)
                    : nlohmann::json(summary.video_path.substr(summary.video_path.rfind("aerial/")));

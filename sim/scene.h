@@ -29,6 +29,12 @@ struct SceneOptions {
   Terrain::Options terrain;      // Terrain type, extent, resolution.
   CameraModel aerial_camera;     // Helicopter still camera.
   double video_scale = 0.5;      // Video frames are the still camera scaled by this factor.
+  // H.264 quality of the video: x264's constant rate factor, 0 (lossless) .. 51 (worst); 18 gives
+  // a survey camera's bits per pixel (docs/simulator.md). Needs video_ffmpeg.
+  int video_crf = 18;
+  // The ffmpeg command-line tool (found in PATH, or a path) that encodes the video with libx264;
+  // "" or not found: OpenCV's VideoWriter (H.264 at its fixed CRF 23, then mp4v, then MJPG).
+  std::string video_ffmpeg = "ffmpeg";
   CameraModel rover_camera;      // Rover mast camera.
   SurveyOptions survey;          // Lawnmower flight (video_fps = 0 disables the video).
   RoverOptions rover;            // Traverse and odometry noise.
@@ -74,7 +80,11 @@ struct SceneSummary {
   std::string dir;
   int aerial_images = 0;
   int video_frames = 0;
-  std::string video_path;  // Empty when no video was written.
+  std::string video_path;             // Empty when no video was written.
+  std::string video_codec;            // "h264", or the fallbacks "mpeg4" / "mjpeg".
+  std::string video_encoder_options;  // Encoder and its settings, as scene.json records them.
+  uint64_t video_bytes = 0;           // Size of the video file.
+  double video_bits_per_pixel = 0.0;  // 8 * bytes / (width * height * frames).
   int rover_frames = 0;
   int rocks = 0;
   int craters = 0;
@@ -85,8 +95,10 @@ struct SceneSummary {
 };
 
 // Builds the scene and writes it under `dir` (created if needed; existing files are replaced
-// atomically one by one). Uses all cores for rendering. Deterministic: the same options give
-// byte-identical files.
+// atomically one by one). Uses all cores for rendering; the survey video is encoded by a child
+// ffmpeg process fed through a pipe (video_ffmpeg). Deterministic: the same options give
+// byte-identical files on one machine (x264 runs with one thread; its output does not depend on
+// the core count).
 Expected<SceneSummary> WriteScene(const SceneOptions& options, const std::string& dir);
 
 }  // namespace sim

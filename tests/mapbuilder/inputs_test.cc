@@ -71,7 +71,7 @@ TEST(ImageInput, OptionsDefaultsPassCheck) {
   EXPECT_TRUE(ImageScanOptions().Check().ok());
   EXPECT_TRUE(KeyframeOptions().Check().ok());
   KeyframeOptions k;
-  k.min_overlap = 0.9;  // Above the target.
+  k.min_overlap = 0.95;  // Above the target.
   EXPECT_FALSE(k.Check().ok());
 }
 
@@ -266,6 +266,45 @@ TEST(Video, FastPanStillGivesAKeyframePerLargeStep) {
   fs::remove_all(dir);
 }
 
+TEST(Video, SmallFramesWithFewCornersAreNotAllKeyframes) {
+  // The simulator's 256x192 survey frames have fewer Shi-Tomasi corners than 30 % of max_corners
+  // (120): the track-loss test used that fraction of max_corners, so every frame read as "lost"
+  // and became a keyframe, whatever the overlap. It must use the keyframe's own corner count.
+  const std::string dir = TempDir("video_sparse");
+  const std::string video = dir + "/sparse.avi";
+  cv::Mat world(192, 1400, CV_8UC3, cv::Scalar(90, 100, 120));
+  std::mt19937 rng(3);
+  std::uniform_int_distribution<int> ux(0, world.cols), uy(0, world.rows), uc(150, 255);
+  for (int i = 0; i < 150; ++i) {
+    cv::circle(world, {ux(rng), uy(rng)}, 7, cv::Scalar(uc(rng), uc(rng), uc(rng)), -1);
+  }
+  cv::GaussianBlur(world, world, cv::Size(0, 0), 1.0);
+  const int w = 256, h = 192, step = 8;
+  std::vector<cv::Point2f> corners;
+  cv::Mat gray;
+  cv::cvtColor(world(cv::Rect(0, 0, w, h)), gray, cv::COLOR_BGR2GRAY);
+  cv::goodFeaturesToTrack(gray, corners, 400, 0.01, 8.0);
+  KeyframeOptions o;
+  ASSERT_LT(corners.size(), o.min_track_fraction * o.max_corners) << "not a sparse frame";
+  ASSERT_GE(corners.size(), 20u);
+  int frames = 0;
+  {
+    cv::VideoWriter writer(video, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 4.0, {w, h});
+    ASSERT_TRUE(writer.isOpened());
+    for (int x = 0; x + w <= world.cols; x += step, ++frames) {
+      writer.write(world(cv::Rect(x, 0, w, h)).clone());
+    }
+  }
+  auto r = SelectKeyframes(video, dir + "/kf", o);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  // A keyframe when 10 % of the width (25.6 px, 4 frames of 8 px) has gone by: ~36 of 144 frames.
+  const int expected = frames * step / static_cast<int>(w * (1.0 - o.target_overlap) + step);
+  EXPECT_GE(static_cast<int>(r->keyframes.size()), expected * 3 / 4);
+  EXPECT_LE(static_cast<int>(r->keyframes.size()), expected * 3 / 2);
+  EXPECT_LT(static_cast<int>(r->keyframes.size()), frames / 2);
+  fs::remove_all(dir);
+}
+
 TEST(Video, KeyframesSkipBlackBlurredAndDuplicateFrames) {
   const std::string dir = TempDir("video");
   const std::string video = dir + "/flight.avi";
@@ -287,9 +326,10 @@ TEST(Video, KeyframesSkipBlackBlurredAndDuplicateFrames) {
   ASSERT_TRUE(r.ok()) << r.status().ToString();
   EXPECT_EQ(r->frames_black, 5);
   EXPECT_GE(r->frames_duplicate, 9);
-  // 1200 px of pan at 20% of 320 px per keyframe: about 19 keyframes plus the first.
-  EXPECT_GE(r->keyframes.size(), 15u);
-  EXPECT_LE(r->keyframes.size(), 26u);
+  // 1200 px of pan, a keyframe when 10 % of the 320 px width (32 px, 4-5 frames) have gone by:
+  // 30-38 keyframes plus the first (at a 0.8 target: 15-26).
+  EXPECT_GE(r->keyframes.size(), 28u);
+  EXPECT_LE(r->keyframes.size(), 40u);
   EXPECT_EQ(r->keyframes.front().frame_index, 5);  // First non-black frame.
   for (size_t k = 0; k < r->keyframes.size(); ++k) {
     EXPECT_NE(r->keyframes[k].frame_index, 15 + 25) << "blurred frame chosen";

@@ -158,14 +158,18 @@ TEST_F(SimScene, StillsAndVideoBothGiveCompleteAccurateMaps) {
   EXPECT_GE(qs.offered, 25);
   EXPECT_LT(qs.centre_rms_m, 0.01);
   EXPECT_LT(rs->mean_reprojection_error_px, 1.0);
-  // Video: enough keyframes (at 1 frame/s every frame is one), the same registered fraction (at
-  // most one keyframe lost), centres within 3 cm: 1.7 pixels of the video's 1.75 cm ground
-  // sampling distance (measured 2.1 cm, was 3.5 cm before upsampling; the stills reach ~0.6 of
-  // their pixels; the gap is mostly the codec: the same frames rendered losslessly give 1.0 cm).
-  EXPECT_GE(qv.offered, 10);
+  // Video (issue 5; simulator defaults: 4 frames/s, H.264 at CRF 18; keyframes at 90 % overlap,
+  // spatial pairs by the telemetry): ~40 keyframes (one per 2 frames), the same registered
+  // fraction (at most one keyframe lost), centres within 1.5 cm: measured 0.90 cm (seeds 1-3:
+  // 0.90 / 1.15 / 0.97 cm; before, 1 frame/s at OpenCV's fixed CRF 23, 80 % overlap: 1.63 cm).
+  // Stills/video ratio: the stills reach 0.42 / 0.41 / 0.28 cm, so the video map is 2.1-3.4x
+  // worse in metres (was 3.9x) but 1.1-1.7x in pixels of each input's ground sampling distance
+  // (1.75 vs 0.875 cm/px): at half the stills' resolution "the same quality" holds per pixel,
+  // not in metres (docs/mapbuilder.md, video map quality).
+  EXPECT_GE(qv.offered, 30);
   EXPECT_GE(qv.registered, qv.offered - 1);
-  EXPECT_LT(qv.centre_rms_m, 0.03);
-  EXPECT_LT(rv->mean_reprojection_error_px, 0.8);
+  EXPECT_LT(qv.centre_rms_m, 0.015);
+  EXPECT_LT(rv->mean_reprojection_error_px, 0.75);
   // Both are metric through the GPS (sigma 0.5 m horizontally over a ~4 m survey): scale to 20 %.
   EXPECT_NEAR(qs.scale, 1.0, 0.2);
   EXPECT_NEAR(qv.scale, 1.0, 0.2);

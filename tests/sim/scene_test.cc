@@ -4,13 +4,18 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
 
 #include "base/file_util.h"
 #include "sim/evaluate.h"
+#include "sim/noise.h"
 
 namespace helimap::sim {
 namespace {
@@ -145,6 +150,88 @@ TEST(SimScene, SameSeedGivesIdenticalFilesAndLayoutIsComplete) {
   fs::remove_all(a);
   fs::remove_all(b);
   fs::remove_all(c);
+}
+
+// Decodes `path`; returns the luma PSNR (dB) of its frames against `reference` (BGR) and counts
+// the frames. Luma: the chroma is subsampled 2x2 even at the best quality, and features use grey.
+double VideoPsnr(const std::string& path, const std::vector<cv::Mat>& reference, int* frames) {
+  cv::VideoCapture cap(path);
+  EXPECT_TRUE(cap.isOpened()) << path;
+  double sq = 0.0, n = 0.0;
+  *frames = 0;
+  cv::Mat f;
+  while (cap.read(f)) {
+    if (*frames < static_cast<int>(reference.size()) && f.size() == reference[*frames].size()) {
+      cv::Mat a, b, d;
+      cv::cvtColor(f, a, cv::COLOR_BGR2GRAY);
+      cv::cvtColor(reference[*frames], b, cv::COLOR_BGR2GRAY);
+      cv::absdiff(a, b, d);
+      d.convertTo(d, CV_64F);
+      sq += d.dot(d);
+      n += static_cast<double>(d.total() * d.channels());
+    }
+    ++*frames;
+  }
+  return n > 0 ? 10.0 * std::log10(255.0 * 255.0 / std::max(sq / n, 1e-12)) : 0.0;
+}
+
+TEST(SimScene, VideoIsH264AtTheRequestedQuality) {
+  SceneOptions o = TinyScene(3);
+  o.write_aerial = o.write_rover_images = o.write_truth_images = false;
+  o.video_crf = 52;
+  EXPECT_NE(o.Check().message().find("video_crf"), std::string::npos);
+  o.video_crf = 30;
+  // The frames as rendered, before the codec (the simulator's per-frame noise seeds).
+  auto scene = BuildScene(o);
+  ASSERT_TRUE(scene.ok());
+  const CameraModel vcam = o.aerial_camera.Scaled(o.video_scale);
+  std::vector<cv::Mat> rendered;
+  for (const TimedPose& tp : scene->survey.video) {
+    rendered.push_back(RenderPerspective(*scene->terrain, *scene->aerial_shadow, vcam,
+                                         tp.cam_from_world, o.render,
+                                         Hash3(o.seed, 0x71D, tp.index))
+                           .image);
+  }
+  ASSERT_GT(rendered.size(), 5u);
+  if (std::system("ffmpeg -version > /dev/null 2>&1") != 0) {
+    GTEST_SKIP() << "no ffmpeg: the video is encoded by OpenCV at a fixed quality";
+  }
+  // A lower CRF keeps more of the frames, in a larger file; scene.json records the settings.
+  std::map<int, double> psnr, bpp;
+  for (int crf : {40, 10}) {
+    o.video_crf = crf;
+    const std::string dir = TempDir("crf" + std::to_string(crf));
+    auto s = WriteScene(o, dir);
+    ASSERT_TRUE(s.ok()) << s.status().ToString();
+    EXPECT_EQ(s->video_codec, "h264");
+    EXPECT_EQ(s->video_path, dir + "/aerial/video.mp4");
+    int frames = 0;
+    psnr[crf] = VideoPsnr(s->video_path, rendered, &frames);
+    EXPECT_EQ(frames, static_cast<int>(rendered.size()));
+    bpp[crf] = s->video_bits_per_pixel;
+    auto j = nlohmann::json::parse(*ReadFileToString(dir + "/scene.json"));
+    EXPECT_EQ(j["video_encoding"]["codec"], "h264");
+    EXPECT_NE(j["video_encoding"]["encoder"].get<std::string>().find("-crf " + std::to_string(crf)),
+              std::string::npos);
+    EXPECT_EQ(j["video_encoding"]["width"], vcam.width);
+    EXPECT_NEAR(j["video_encoding"]["bits_per_pixel"].get<double>(), bpp[crf], 1e-9);
+    fs::remove_all(dir);
+  }
+  std::printf("luma PSNR: crf 10 %.2f dB (%.2f bit/pixel), crf 40 %.2f dB (%.2f)\n", psnr[10],
+              bpp[10], psnr[40], bpp[40]);
+  EXPECT_GT(psnr[10], psnr[40] + 5.0) << "the CRF did not reach the encoder";
+  EXPECT_GT(psnr[10], 40.0);
+  EXPECT_GT(bpp[10], 4.0 * bpp[40]);
+  // Without ffmpeg, OpenCV's writer still records the flight.
+  o.video_ffmpeg = "/nonexistent/ffmpeg";
+  const std::string dir = TempDir("opencv");
+  auto s = WriteScene(o, dir);
+  ASSERT_TRUE(s.ok()) << s.status().ToString();
+  EXPECT_EQ(s->video_encoder_options.rfind("opencv", 0), 0u) << s->video_encoder_options;
+  int frames = 0;
+  EXPECT_GT(VideoPsnr(s->video_path, rendered, &frames), 25.0);
+  EXPECT_EQ(frames, static_cast<int>(rendered.size()));
+  fs::remove_all(dir);
 }
 
 TEST(SimScene, UnwritableDirectoryIsAnError) {
