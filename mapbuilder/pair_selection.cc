@@ -132,7 +132,14 @@ Expected<PairSelectionResult> SelectPairs(const PairSelectionInput& input,
 
   PairStrategy s = options.strategy;
   if (s == PairStrategy::kAuto) {
-    if (n <= options.exhaustive_max_images) {
+    if (input.is_video && with_gps * 2 >= n && n > options.spatial_num_neighbors + 1) {
+      // A survey video with telemetry is paired like GPS-tagged stills: the video rules below
+      // (all pairs up to exhaustive_max_images, then only the next frames) miss the neighbouring
+      // lines of a lawnmower flight or spend their time on pairs that do not overlap (simulator
+      // small scene, 40 / 47 keyframes: centres 1.00 / 1.39 cm exhaustive / sequential, 0.90 /
+      // 1.15 cm spatial at 0.4-0.9x the time; docs/mapbuilder.md).
+      s = PairStrategy::kSpatial;
+    } else if (n <= options.exhaustive_max_images) {
       s = PairStrategy::kExhaustive;
     } else if (input.is_video) {
       s = PairStrategy::kSequential;

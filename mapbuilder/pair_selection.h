@@ -31,10 +31,13 @@ const char* PairStrategyName(PairStrategy s);
 Expected<PairStrategy> PairStrategyFromName(const std::string& name);
 
 struct PairSelectionOptions {
-  PairStrategy strategy = PairStrategy::kAuto;  // kAuto picks by input kind, GPS and count.
-  int exhaustive_max_images = 40;               // kAuto: all pairs up to this many images.
-  int sequential_overlap = 8;                   // Sequential: each image with the next N.
-  int spatial_num_neighbors = 12;               // Spatial: k nearest by horizontal GPS distance.
+  // kAuto picks by input kind, GPS and count: a video with GPS on at least half its frames (and
+  // more than spatial_num_neighbors + 1 of them) spatial; else up to exhaustive_max_images
+  // exhaustive; other video sequential; stills with GPS on at least half spatial; else retrieval.
+  PairStrategy strategy = PairStrategy::kAuto;
+  int exhaustive_max_images = 40;      // kAuto: all pairs up to this many images.
+  int sequential_overlap = 8;          // Sequential: each image with the next N.
+  int spatial_num_neighbors = 12;      // Spatial: k nearest by horizontal GPS distance.
   double spatial_max_distance_m = 0;   // Spatial: drop neighbours farther than this; 0 = no cap.
   int spatial_sequential_overlap = 2;  // Spatial: also the next N by capture order (cheap, robust).
   int retrieval_num_neighbors = 15;    // Retrieval: most similar N per image.

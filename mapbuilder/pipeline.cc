@@ -670,20 +670,7 @@ Expected<BuildReport> BuildMap(const BuildOptions& options) {
           }
         }
       }
-      // A survey video with telemetry is paired like GPS-tagged stills (the k nearest + the next
-      // frames). The auto rule for video (all pairs up to 40 keyframes, then only the next 8)
-      // misses the neighbouring lines of a lawnmower flight above 40 keyframes and spends most
-      // of its time on pairs that do not overlap below (sim small scene, 40 / 47 keyframes:
-      // centres 1.00 / 1.39 cm exhaustive / sequential, 0.90 / 1.15 cm spatial at 0.4-0.9x the
-      // time; docs/mapbuilder.md). Belongs in SelectPairs' auto rule.
-      PairSelectionOptions video_po = po;
-      int with_gps = 0;
-      for (const auto& p : psi.positions) with_gps += p.has_value() ? 1 : 0;
-      if (po.strategy == PairStrategy::kAuto && input.is_video && 2 * with_gps >= n &&
-          n > po.spatial_num_neighbors + 1) {
-        video_po.strategy = PairStrategy::kSpatial;
-      }
-      HELIMAP_ASSIGN_OR_RETURN(PairSelectionResult pairs, SelectPairs(psi, video_po));
+      HELIMAP_ASSIGN_OR_RETURN(PairSelectionResult pairs, SelectPairs(psi, po));
       report.pair_strategy = PairStrategyName(pairs.strategy_used);
       report.num_pairs = static_cast<long long>(pairs.pairs.size());
       HLOG(INFO) << "matching: " << pairs.pairs.size() << " pairs (" << report.pair_strategy << ")";

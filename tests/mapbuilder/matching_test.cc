@@ -43,6 +43,39 @@ TEST(PairSelection, ExhaustiveSequentialAndAuto) {
     EXPECT_LT(i, j);
     EXPECT_LE(j - i, 3);
   }
+  // The same video with telemetry on most frames: a lawnmower of 4 lines of 25 frames, paired
+  // spatially, so frames of neighbouring lines (far apart in time) meet; also below
+  // exhaustive_max_images, where exhaustive would pair frames that cannot overlap.
+  for (int i = 0; i < 100; ++i) {
+    const int line = i / 25;
+    const int along = line % 2 == 0 ? i % 25 : 24 - i % 25;
+    in.positions.push_back(Eigen::Vector3d(3.0 * line, 1.0 * along, 10.0));
+  }
+  in.positions[7].reset();  // A frame without telemetry does not change the rule.
+  r = SelectPairs(in, o);
+  ASSERT_TRUE(r.ok());
+  EXPECT_EQ(r->strategy_used, PairStrategy::kSpatial);
+  int across_lines = 0;
+  for (const auto& [i, j] : r->pairs) across_lines += i / 25 != j / 25 && j - i > 3 ? 1 : 0;
+  EXPECT_GT(across_lines, 40);
+  in.num_images = 30;
+  in.positions.resize(30);
+  r = SelectPairs(in, o);
+  ASSERT_TRUE(r.ok());
+  EXPECT_EQ(r->strategy_used, PairStrategy::kSpatial);
+  // Too few frames for the k nearest: exhaustive, as without telemetry.
+  in.num_images = 12;
+  in.positions.resize(12);
+  r = SelectPairs(in, o);
+  ASSERT_TRUE(r.ok());
+  EXPECT_EQ(r->strategy_used, PairStrategy::kExhaustive);
+  // Telemetry on under half the frames: the video rules.
+  in.num_images = 100;
+  in.positions.assign(100, std::nullopt);
+  for (int i = 0; i < 40; ++i) in.positions[static_cast<size_t>(i)] = Eigen::Vector3d(i, 0, 10);
+  r = SelectPairs(in, o);
+  ASSERT_TRUE(r.ok());
+  EXPECT_EQ(r->strategy_used, PairStrategy::kSequential);
 }
 
 TEST(PairSelection, SpatialPicksNearestByGps) {
