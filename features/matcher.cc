@@ -1568,7 +1568,7 @@ class Matcher::Impl {
   std::unique_ptr<NnIndex> index;
 
   // Searches rows [0, queries.rows) in parallel chunks; chunking does not change the results.
-  std::vector<std::vector<Neighbor>> Knn(const cv::Mat& queries, int k) const {
+  std::vector<std::vector<Neighbor>> Knn(const cv::Mat& queries, int k, int checks) const {
     std::vector<std::vector<Neighbor>> out(static_cast<size_t>(queries.rows));
     const int chunks = std::max(1, std::min(queries.rows, 4 * std::max(1, cv::getNumThreads())));
     cv::parallel_for_(cv::Range(0, chunks), [&](const cv::Range& range) {
@@ -1576,7 +1576,7 @@ class Matcher::Impl {
       for (int c = range.start; c < range.end; ++c) {
         const int begin = static_cast<int>(static_cast<int64_t>(queries.rows) * c / chunks);
         const int end = static_cast<int>(static_cast<int64_t>(queries.rows) * (c + 1) / chunks);
-        index->SearchRows(data, metric, queries, begin, end, options.checks, k, &scratch, &out);
+        index->SearchRows(data, metric, queries, begin, end, checks, k, &scratch, &out);
       }
     });
     return out;
@@ -1820,7 +1820,13 @@ Expected<Matcher> Matcher::Load(const uint8_t* data, size_t size, const cv::Mat&
 
 Expected<std::vector<std::vector<Neighbor>>> Matcher::KnnSearch(const cv::Mat& queries,
                                                                 int k) const {
+  return KnnSearch(queries, k, impl_->options.checks);
+}
+
+Expected<std::vector<std::vector<Neighbor>>> Matcher::KnnSearch(const cv::Mat& queries, int k,
+                                                                int checks) const {
   if (k < 1) return Status::InvalidArgument("Matcher::KnnSearch: k must be >= 1");
+  if (checks < 1) return Status::InvalidArgument("Matcher::KnnSearch: checks must be >= 1");
   if (queries.rows == 0 && queries.cols == 0) return std::vector<std::vector<Neighbor>>();
   HELIMAP_RETURN_IF_ERROR(CheckMatrix(queries, impl_->data.type, "Matcher: query descriptors"));
   if (queries.cols != impl_->data.cols()) {
@@ -1828,7 +1834,7 @@ Expected<std::vector<std::vector<Neighbor>>> Matcher::KnnSearch(const cv::Mat& q
                                    std::to_string(queries.cols) + " columns, the train set " +
                                    std::to_string(impl_->data.cols()));
   }
-  return impl_->Knn(queries, k);
+  return impl_->Knn(queries, k, checks);
 }
 
 std::vector<cv::DMatch> FilterNeighbors(const std::vector<std::vector<Neighbor>>& knn,

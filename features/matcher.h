@@ -137,6 +137,10 @@ class Matcher {
   // smaller or, for approximate structures, the search found fewer). `queries` must have the train
   // set's type and columns. Deterministic; parallel over queries.
   Expected<std::vector<std::vector<Neighbor>>> KnnSearch(const cv::Mat& queries, int k) const;
+  // The same with the search effort `checks` (>= 1) instead of options().checks (kd-tree and
+  // hierarchical; the other structures ignore it).
+  Expected<std::vector<std::vector<Neighbor>>> KnnSearch(const cv::Mat& queries, int k,
+                                                         int checks) const;
 
   // Filtered matches (see the header comment), one per surviving query, ordered by query index;
   // cv::DMatch::queryIdx = query row, trainIdx = train row, distance as in Neighbor. `stats` may

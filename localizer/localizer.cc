@@ -6,6 +6,7 @@
 #include <cstring>
 #include <map>
 #include <mutex>
+#include <numeric>
 #include <opencv2/imgproc.hpp>
 #include <random>
 
@@ -184,10 +185,20 @@ int GroundRansac(const std::vector<Eigen::Vector2d>& body,
 
 }  // namespace
 
+Status FastPassOptions::Check() const {
+  if (max_features < 1) return Status::InvalidArgument("FastPassOptions.max_features >= 1");
+  if (checks < 1) return Status::InvalidArgument("FastPassOptions.checks >= 1");
+  if (accept_pnp_inliers < 1) {
+    return Status::InvalidArgument("FastPassOptions.accept_pnp_inliers >= 1");
+  }
+  return Status::Ok();
+}
+
 Status LocalizerOptions::Check() const {
   HELIMAP_RETURN_IF_ERROR(matcher.Check());
   HELIMAP_RETURN_IF_ERROR(query.Check());
   HELIMAP_RETURN_IF_ERROR(ground_ransac.Check());
+  HELIMAP_RETURN_IF_ERROR(fast_pass.Check());
   HELIMAP_RETURN_IF_ERROR(similarity.Check());
   HELIMAP_RETURN_IF_ERROR(pnp.Check());
   HELIMAP_RETURN_IF_ERROR(mount.Check());
@@ -309,6 +320,32 @@ std::vector<cv::DMatch> MergeAndFilter(std::vector<std::vector<TileCandidate>>* 
 
 }  // namespace
 
+// The `n` strongest of `f`'s points (by detector response; ties: the earlier point), in their
+// original order, with their descriptor rows.
+features::ImageFeatures StrongestFeatures(const features::ImageFeatures& f, int n) {
+  std::vector<int> order(f.keypoints.size());
+  std::iota(order.begin(), order.end(), 0);
+  const auto stronger = [&](int a, int b) {
+    const float ra = f.keypoints[static_cast<size_t>(a)].response;
+    const float rb = f.keypoints[static_cast<size_t>(b)].response;
+    return ra != rb ? ra > rb : a < b;
+  };
+  if (static_cast<size_t>(n) < order.size()) {
+    std::nth_element(order.begin(), order.begin() + n, order.end(), stronger);
+    order.resize(static_cast<size_t>(n));
+  }
+  std::sort(order.begin(), order.end());
+  features::ImageFeatures out = f;
+  out.keypoints.clear();
+  out.descriptors =
+      cv::Mat(static_cast<int>(order.size()), f.descriptors.cols, f.descriptors.type());
+  for (size_t i = 0; i < order.size(); ++i) {
+    out.keypoints.push_back(f.keypoints[static_cast<size_t>(order[i])]);
+    f.descriptors.row(order[i]).copyTo(out.descriptors.row(static_cast<int>(i)));
+  }
+  return out;
+}
+
 struct Localizer::Impl {
   LocalizerOptions options;
   featuredb::PackageReader reader;
@@ -325,6 +362,11 @@ struct Localizer::Impl {
   mutable std::mutex mutex;
   mutable std::vector<TileSearch> tiles;
   mutable std::map<std::string, features::DescriptorCodec> shared_codecs;  // By encoding.
+
+  Status MatchScoreAndPose(const features::ImageFeatures& qf, int checks,
+                           const CameraIntrinsics& camera, const CameraIntrinsics& pnp_camera,
+                           const std::optional<BirdsEyeView>& bev, const PriorRegion* prior,
+                           LocalizationResult* out) const;
 
   Status PrepareTile(size_t t) const {
     TileSearch& ts = tiles[t];
@@ -462,11 +504,11 @@ struct Localizer::Impl {
   // The k nearest landmarks of every query row in one prepared tile (encoding the queries with
   // the tile's codec), appended to `out[q]` as package landmark indices with common-unit
   // distances.
-  Status SearchTile(const TileSearch& ts, const cv::Mat& query, int k,
+  Status SearchTile(const TileSearch& ts, const cv::Mat& query, int k, int checks,
                     std::vector<std::vector<TileCandidate>>* out) const {
     std::vector<std::vector<features::Neighbor>> knn;
     if (!ts.codec) {
-      HELIMAP_ASSIGN_OR_RETURN(knn, ts.matcher->KnnSearch(query, k));
+      HELIMAP_ASSIGN_OR_RETURN(knn, ts.matcher->KnnSearch(query, k, checks));
     } else {
       cv::Mat q = query;
       if (q.type() != CV_32F) q.convertTo(q, CV_32F);
@@ -474,7 +516,7 @@ struct Localizer::Impl {
         HELIMAP_ASSIGN_OR_RETURN(knn, ts.pq->KnnSearch(q, k));
       } else {
         HELIMAP_ASSIGN_OR_RETURN(cv::Mat encoded, ts.codec->Encode(q));
-        HELIMAP_ASSIGN_OR_RETURN(knn, ts.matcher->KnnSearch(encoded, k));
+        HELIMAP_ASSIGN_OR_RETURN(knn, ts.matcher->KnnSearch(encoded, k, checks));
       }
     }
     const double xi = ts.pq_distortion_sq;
@@ -633,49 +675,22 @@ std::vector<Eigen::Vector3d> Localizer::LandmarkPositions() const {
   return out;
 }
 
-Expected<LocalizationResult> Localizer::LocalizeImage(const cv::Mat& image,
-                                                      const CameraIntrinsics& camera,
-                                                      const PriorRegion* prior) const {
-  const auto t_start = std::chrono::steady_clock::now();
-  const Impl& m = *impl_;
+// Steps 1 and 3-8 for the query features `qf` (of `image`, or of its bird's-eye view `bev`),
+// searching with `checks`; fills `r` (its timings are added to) except the extraction fields.
+Status Localizer::Impl::MatchScoreAndPose(const features::ImageFeatures& qf, int checks,
+                                          const CameraIntrinsics& camera,
+                                          const CameraIntrinsics& pnp_camera,
+                                          const std::optional<BirdsEyeView>& bev,
+                                          const PriorRegion* prior, LocalizationResult* out) const {
+  const Impl& m = *this;
   const LocalizerOptions& o = m.options;
-  if (image.empty()) return Status::InvalidArgument("LocalizeImage: empty image");
-  HELIMAP_RETURN_IF_ERROR(camera.Check());
-  if (image.cols != camera.width || image.rows != camera.height) {
-    return Status::InvalidArgument(
-        "LocalizeImage: image is " + std::to_string(image.cols) + "x" + std::to_string(image.rows) +
-        " but the camera is " + std::to_string(camera.width) + "x" + std::to_string(camera.height));
-  }
-  LocalizationResult result;
-
-  // Step 2: the query features, on the bird's-eye view when asked. `to_image` maps a query pixel
-  // back to an (undistorted, then) rover image pixel for PnP.
-  cv::Mat query = image;
-  CameraIntrinsics pnp_camera = camera;
-  std::optional<BirdsEyeView> bev;
-  if (o.birds_eye) {
-    HELIMAP_ASSIGN_OR_RETURN(BirdsEyeView v, BirdsEyeFor(camera));
-    HELIMAP_ASSIGN_OR_RETURN(query, WarpToBirdsEye(image, camera, v));
-    pnp_camera.distortion = {0, 0, 0, 0};
-    bev = v;
-  }
-  auto t0 = std::chrono::steady_clock::now();
-  HELIMAP_ASSIGN_OR_RETURN(query, ApplyQueryContrast(query, o.query));
-  HELIMAP_ASSIGN_OR_RETURN(features::ImageFeatures qf, m.extractor->Extract(query));
-  result.timings.extract_ms = MsSince(t0);
-  result.num_query_features = static_cast<int>(qf.keypoints.size());
-  if (qf.keypoints.empty()) {
-    result.message = "no features in the query image";
-    result.timings.total_ms = MsSince(t_start);
-    return result;
-  }
-
+  LocalizationResult& r = *out;
   // Steps 1 and 3: tiles, nearest neighbours, ratio test. Each tile gives its k = 2 nearest
   // landmarks per query; the lists are merged over all searched tiles (a landmark in several
   // overlapping tiles counts once) and the ratio test compares the two nearest distinct landmarks
   // of the whole search, so a query whose best and second-best landmarks sit in different tiles
   // is as ambiguous as when they share one.
-  t0 = std::chrono::steady_clock::now();
+  auto t0 = std::chrono::steady_clock::now();
   const featuredb::TileGrid& grid = m.reader.tile_grid();
   const int k_per_tile = o.matcher.ratio_test ? 2 : 1;
   std::vector<std::vector<TileCandidate>> cands(qf.keypoints.size());
@@ -694,10 +709,10 @@ Expected<LocalizationResult> Localizer::LocalizeImage(const cv::Mat& image,
       HELIMAP_RETURN_IF_ERROR(m.PrepareTile(t));
       const TileSearch& ts = m.tiles[t];
       if (!ts.matcher && !ts.pq) continue;
-      ++result.num_tiles_searched;
-      if (ts.used_prebuilt_index || ts.pq) ++result.num_tiles_prebuilt_index;
-      if (ts.codec) ++result.num_tiles_compressed;
-      HELIMAP_RETURN_IF_ERROR(m.SearchTile(ts, qf.descriptors, k_per_tile, &cands));
+      ++r.num_tiles_searched;
+      if (ts.used_prebuilt_index || ts.pq) ++r.num_tiles_prebuilt_index;
+      if (ts.codec) ++r.num_tiles_compressed;
+      HELIMAP_RETURN_IF_ERROR(m.SearchTile(ts, qf.descriptors, k_per_tile, checks, &cands));
     }
   }
   std::vector<std::pair<float, uint32_t>> best(qf.keypoints.size(), {INFINITY, 0});
@@ -711,7 +726,7 @@ Expected<LocalizationResult> Localizer::LocalizeImage(const cv::Mat& image,
   for (size_t q = 0; q < best.size(); ++q) {
     if (!std::isfinite(best[q].first)) continue;
     matched_queries.push_back(static_cast<int>(q));
-    result.matches.push_back({qf.keypoints[q].pt, best[q].second, best[q].first});
+    r.matches.push_back({qf.keypoints[q].pt, best[q].second, best[q].first});
     const uint32_t li = best[q].second;
     HELIMAP_ASSIGN_OR_RETURN(auto track, m.reader.LandmarkTrack(li));
     for (const featuredb::TrackElement& te : track) {
@@ -734,8 +749,8 @@ Expected<LocalizationResult> Localizer::LocalizeImage(const cv::Mat& image,
       corr.push_back(c);
     }
   }
-  result.num_matches = static_cast<int>(matched_queries.size());
-  result.timings.match_ms = MsSince(t0);
+  r.num_matches = static_cast<int>(matched_queries.size());
+  r.timings.match_ms += MsSince(t0);
 
   // Steps 5-7.
   t0 = std::chrono::steady_clock::now();
@@ -752,7 +767,7 @@ Expected<LocalizationResult> Localizer::LocalizeImage(const cv::Mat& image,
   const cv::Point2d look_px = query_pixel_of_ground(look.x(), look.y());
   const cv::Point2d ahead_px = query_pixel_of_ground(look.x() + o.heading_baseline_m, look.y());
   for (const ImageScore& s : sim.images) {
-    if (s.weak || static_cast<int>(result.candidates.size()) >= o.max_candidates) continue;
+    if (s.weak || static_cast<int>(r.candidates.size()) >= o.max_candidates) continue;
     const MapImageInfo& info = m.images[m.image_by_id.at(s.map_image_id)];
     CandidateLocation c;
     c.image_id = s.map_image_id;
@@ -784,15 +799,15 @@ Expected<LocalizationResult> Localizer::LocalizeImage(const cv::Mat& image,
         c.observed_heading_rad = std::atan2(g_ahead.y() - g.y(), g_ahead.x() - g.x());
       }
     }
-    result.candidates.push_back(c);
+    r.candidates.push_back(c);
   }
-  result.localized = sim.localized();
-  if (!result.localized) {
-    result.message = corr.empty() ? "no query feature matched a landmark"
-                                  : "no map image passed weak-match rejection (" +
-                                        std::to_string(sim.images.size()) + " candidates)";
+  r.localized = sim.localized();
+  if (!r.localized) {
+    r.message = corr.empty() ? "no query feature matched a landmark"
+                             : "no map image passed weak-match rejection (" +
+                                   std::to_string(sim.images.size()) + " candidates)";
   }
-  result.timings.score_ms = MsSince(t0);
+  r.timings.score_ms += MsSince(t0);
 
   // Step 8.
   t0 = std::chrono::steady_clock::now();
@@ -829,13 +844,13 @@ Expected<LocalizationResult> Localizer::LocalizeImage(const cv::Mat& image,
     if (pnp.success) {
       Pose2 pose;
       RoverPoseWithCovariance(pnp.cam_from_world, pnp.covariance, o.mount, &pose,
-                              &result.rover_pose_covariance);
-      result.rover_pose = pose;
-      result.pnp = std::move(pnp);
+                              &r.rover_pose_covariance);
+      r.rover_pose = pose;
+      r.pnp = std::move(pnp);
     }
   }
   // The ratio-free ground-plane fallback, when PnP gave nothing.
-  if (o.ground_ransac.enabled && bev && !result.rover_pose) {
+  if (o.ground_ransac.enabled && bev && !r.rover_pose) {
     std::vector<Eigen::Vector2d> body, world;
     std::vector<int> owner;
     for (size_t q = 0; q < cands.size(); ++q) {
@@ -851,14 +866,74 @@ Expected<LocalizationResult> Localizer::LocalizeImage(const cv::Mat& image,
     Rigid2 pose;
     const int inliers = GroundRansac(body, world, owner, o.ground_ransac, &pose);
     if (inliers > 0) {
-      result.ground_ransac_inliers = inliers;
-      result.rover_pose = Pose2{pose.t.x(), pose.t.y(), WrapAngle(pose.theta)};
+      r.ground_ransac_inliers = inliers;
+      r.rover_pose = Pose2{pose.t.x(), pose.t.y(), WrapAngle(pose.theta)};
       // About inlier_m / sqrt(n) in position and inlier_m / (sqrt(n) * 1 m) in heading.
       const double sp = o.ground_ransac.inlier_m / std::sqrt(static_cast<double>(inliers));
-      result.rover_pose_covariance = Eigen::Vector3d(sp * sp, sp * sp, sp * sp).asDiagonal();
+      r.rover_pose_covariance = Eigen::Vector3d(sp * sp, sp * sp, sp * sp).asDiagonal();
     }
   }
-  result.timings.pnp_ms = MsSince(t0);
+  r.timings.pnp_ms += MsSince(t0);
+  return Status::Ok();
+}
+
+Expected<LocalizationResult> Localizer::LocalizeImage(const cv::Mat& image,
+                                                      const CameraIntrinsics& camera,
+                                                      const PriorRegion* prior) const {
+  const auto t_start = std::chrono::steady_clock::now();
+  const Impl& m = *impl_;
+  const LocalizerOptions& o = m.options;
+  if (image.empty()) return Status::InvalidArgument("LocalizeImage: empty image");
+  HELIMAP_RETURN_IF_ERROR(camera.Check());
+  if (image.cols != camera.width || image.rows != camera.height) {
+    return Status::InvalidArgument(
+        "LocalizeImage: image is " + std::to_string(image.cols) + "x" + std::to_string(image.rows) +
+        " but the camera is " + std::to_string(camera.width) + "x" + std::to_string(camera.height));
+  }
+  LocalizationResult result;
+
+  // Step 2: the query features, on the bird's-eye view when asked. `to_image` maps a query pixel
+  // back to an (undistorted, then) rover image pixel for PnP.
+  cv::Mat query = image;
+  CameraIntrinsics pnp_camera = camera;
+  std::optional<BirdsEyeView> bev;
+  if (o.birds_eye) {
+    HELIMAP_ASSIGN_OR_RETURN(BirdsEyeView v, BirdsEyeFor(camera));
+    HELIMAP_ASSIGN_OR_RETURN(query, WarpToBirdsEye(image, camera, v));
+    pnp_camera.distortion = {0, 0, 0, 0};
+    bev = v;
+  }
+  auto t0 = std::chrono::steady_clock::now();
+  HELIMAP_ASSIGN_OR_RETURN(query, ApplyQueryContrast(query, o.query));
+  HELIMAP_ASSIGN_OR_RETURN(features::ImageFeatures qf, m.extractor->Extract(query));
+  result.timings.extract_ms = MsSince(t0);
+  result.num_query_features = static_cast<int>(qf.keypoints.size());
+  if (qf.keypoints.empty()) {
+    result.message = "no features in the query image";
+    result.timings.total_ms = MsSince(t_start);
+    return result;
+  }
+  const std::optional<BirdsEyeView>& bev_view = bev;
+  const auto run = [&](const features::ImageFeatures& f, int checks, LocalizationResult* r) {
+    return m.MatchScoreAndPose(f, checks, camera, pnp_camera, bev_view, prior, r);
+  };
+  // The fast first pass (FastPassOptions): the strongest points with a lighter search, kept when
+  // its pose is unambiguous; otherwise the full search below.
+  const FastPassOptions& fp = o.fast_pass;
+  if (fp.enabled && o.estimate_pose && static_cast<int>(qf.keypoints.size()) > fp.max_features) {
+    LocalizationResult fast = result;
+    HELIMAP_RETURN_IF_ERROR(run(StrongestFeatures(qf, fp.max_features), fp.checks, &fast));
+    if (fast.pnp && fast.pnp->num_inliers >= fp.accept_pnp_inliers) {
+      fast.fast_pass = true;
+      fast.timings.total_ms = MsSince(t_start);
+      return fast;
+    }
+    // Keep the first pass's cost in the timings of the full one.
+    result.timings.match_ms = fast.timings.match_ms;
+    result.timings.score_ms = fast.timings.score_ms;
+    result.timings.pnp_ms = fast.timings.pnp_ms;
+  }
+  HELIMAP_RETURN_IF_ERROR(run(qf, o.matcher.checks, &result));
   result.timings.total_ms = MsSince(t_start);
   return result;
 }

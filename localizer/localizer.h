@@ -76,11 +76,28 @@ struct GroundRansacOptions {
   Status Check() const;
 };
 
+// A cheaper first attempt for a query with many points: its `max_features` strongest points
+// searched with `checks` (instead of all points and matcher.checks). Its result is kept when it
+// has a PnP pose with at least `accept_pnp_inliers` inliers (after per-image RANSAC, so an
+// unambiguous view); otherwise the query is localized again with all points and the full search
+// (the extraction is not repeated; the timings include both passes). Well-textured views are
+// decided by the first pass (the registrator benchmark, docs/localizer.md: 67 -> ~47 ms per query
+// on a 1326-image map at the same recall); hard ones (a changed sun, poor texture, aliasing) get
+// the full search as before.
+struct FastPassOptions {
+  bool enabled = true;
+  int max_features = 800;        // Strongest query points searched in the first pass.
+  int checks = 32;               // Search effort of the first pass (matcher.checks: the full one).
+  int accept_pnp_inliers = 100;  // PnP inliers that end the query after the first pass.
+  Status Check() const;
+};
+
 struct LocalizerOptions {
   features::MatcherOptions matcher;   // Search and ratio test (ratio 0.8 by default); the ratio
                                       // test runs across all searched tiles; no cross check.
   QueryOptions query;                 // Rover-side query detection (defaults: the package's).
   GroundRansacOptions ground_ransac;  // Ratio-free ground-plane pose fallback.
+  FastPassOptions fast_pass;          // Lighter first search for queries with many points.
   ImageSimilarityScorer::Options similarity;  // Per-image RANSAC and weak-match rejection.
   PnpOptions pnp;                             // Metric pose.
   bool estimate_pose = true;                  // Run PnP (step 8).
@@ -152,6 +169,7 @@ struct LocalizationResult {
   std::optional<Pose2> rover_pose;            // From the PnP pose and the mount, else the
                                               // ground-plane RANSAC pose when enabled.
   int ground_ransac_inliers = 0;              // Inliers of the ground-plane pose (0: none).
+  bool fast_pass = false;  // Decided by the fast first pass (FastPassOptions) on fewer points.
   Eigen::Matrix3d rover_pose_covariance = Eigen::Matrix3d::Zero();
   LocalizationTimings timings;
 };

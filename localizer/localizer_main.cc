@@ -6,7 +6,7 @@
 //                   [--plot out.png] [--seed N] [--particles N] [query options]
 // query options (both commands): --contrast, --local-contrast-sigma, --query-hessian,
 //   --query-max-features, --ratio, --checks, --min-inliers, --ransac-threshold, --max-candidates,
-//   --no-pnp, --no-ground-ransac (see --help).
+//   --no-pnp, --no-fast-pass, --no-ground-ransac (see --help).
 #include <cmath>
 #include <fstream>
 #include <iomanip>
@@ -73,6 +73,11 @@ void AddCommon(ArgParser* args) {
   args->AddOption("max-candidates", "strong map images reported, best first",
                   std::to_string(d.max_candidates));
   args->AddFlag("no-pnp", "skip the metric 6-DoF pose (PnP): image similarity only");
+  args->AddFlag("no-fast-pass",
+                "always search with all query points and --checks (default: first the " +
+                    std::to_string(d.fast_pass.max_features) + " strongest with " +
+                    std::to_string(d.fast_pass.checks) + " checks, kept when PnP has >= " +
+                    std::to_string(d.fast_pass.accept_pnp_inliers) + " inliers)");
   args->AddFlag("no-ground-ransac",
                 "skip the ratio-free ground-plane pose fallback (bird's-eye mode, used when PnP "
                 "finds no pose)");
@@ -128,6 +133,7 @@ Expected<LocalizerOptions> OptionsFor(const ArgParser& args, const std::string& 
     *field = static_cast<int>(v);
   }
   o.estimate_pose = !args.Flag("no-pnp");
+  o.fast_pass.enabled = !args.Flag("no-fast-pass");
   o.ground_ransac.enabled = !args.Flag("no-ground-ransac");
   return o;  // Localizer::Open checks the values (its messages name the option's field).
 }
@@ -177,6 +183,7 @@ int RunImage(int argc, const char* const* argv) {
     j["message"] = r->message;
     j["num_query_features"] = r->num_query_features;
     j["num_matches"] = r->num_matches;
+    j["fast_pass"] = r->fast_pass;
     j["num_tiles_searched"] = r->num_tiles_searched;
     j["num_tiles_prebuilt_index"] = r->num_tiles_prebuilt_index;
     j["num_tiles_compressed"] = r->num_tiles_compressed;

@@ -494,6 +494,9 @@ TEST_F(LocalizerTest, RatioTestRunsAcrossTiles) {
   LocalizerOptions o;
   o.mount = CameraMount{12.0, 1.2, 0.0};
   o.birds_eye = false;
+  // Match counts of the full search are compared: the fast first pass (kept for the untiled
+  // reference, not for the ambiguous near-duplicates) would compare 800 points with all of them.
+  o.fast_pass.enabled = false;
   const Pose2 truth{17.0, 16.0, 0.6};
   const CameraIntrinsics cam = Cam();
   const cv::Mat query = Render(*texture_, cam, CamFromWorld(truth, 0.0, o.mount));

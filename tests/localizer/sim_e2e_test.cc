@@ -160,6 +160,71 @@ TEST_F(SimEndToEnd, SequenceCliOutputIsScoredByEvaluate) {
   EXPECT_GE(r->recall_05_5, 85.0);
 }
 
+TEST_F(SimEndToEnd, FastPassIsKeptOnlyWithAnUnambiguousPoseElseTheFullSearchRuns) {
+  auto camera = ReadCameraJson(*dir_ + "/rover/cameras.json");
+  auto mount = ReadMountJson(*dir_ + "/rover/mount.json");
+  ASSERT_TRUE(camera.ok() && mount.ok());
+  auto image = ReadImage(*dir_ + "/rover/images/000005.png");
+  ASSERT_TRUE(image.ok());
+  const auto localize = [&](const FastPassOptions& fp) {
+    LocalizerOptions lo;
+    lo.mount = *mount;
+    lo.fast_pass = fp;
+    auto loc = Localizer::Open(*dir_ + "/oracle.hmap", lo);
+    EXPECT_TRUE(loc.ok()) << loc.status().ToString();
+    auto r = loc->LocalizeImage(*image, *camera, nullptr);
+    EXPECT_TRUE(r.ok()) << r.status().ToString();
+    return std::move(r).value();
+  };
+  FastPassOptions off;
+  off.enabled = false;
+  const LocalizationResult full = localize(off);
+  ASSERT_TRUE(full.localized && full.pnp);
+  EXPECT_FALSE(full.fast_pass);
+  ASSERT_GT(full.num_query_features, 300);
+
+  // The default first pass does not apply to a query with fewer points than it keeps.
+  EXPECT_LT(full.num_query_features, FastPassOptions().max_features);
+  EXPECT_FALSE(localize(FastPassOptions()).fast_pass);
+
+  // A first pass on the 200 strongest points with a pose of >= 10 inliers is kept.
+  FastPassOptions easy;
+  easy.max_features = 200;
+  easy.checks = 16;
+  easy.accept_pnp_inliers = 10;
+  const LocalizationResult fast = localize(easy);
+  EXPECT_TRUE(fast.fast_pass);
+  EXPECT_EQ(fast.num_query_features, full.num_query_features);
+  EXPECT_LE(fast.num_matches, 200);
+  EXPECT_LT(fast.num_matches, full.num_matches);
+  ASSERT_TRUE(fast.rover_pose && full.rover_pose);
+  EXPECT_LT(std::hypot(fast.rover_pose->x_m - full.rover_pose->x_m,
+                       fast.rover_pose->y_m - full.rover_pose->y_m),
+            0.05);
+
+  // An unreachable inlier count: the full search runs and gives exactly the result without the
+  // first pass (same matches, candidates and pose); only the time includes both passes.
+  FastPassOptions strict = easy;
+  strict.accept_pnp_inliers = 100000;
+  const LocalizationResult fallback = localize(strict);
+  EXPECT_FALSE(fallback.fast_pass);
+  EXPECT_EQ(fallback.num_matches, full.num_matches);
+  ASSERT_EQ(fallback.candidates.size(), full.candidates.size());
+  for (size_t i = 0; i < full.candidates.size(); ++i) {
+    EXPECT_EQ(fallback.candidates[i].image_id, full.candidates[i].image_id);
+    EXPECT_EQ(fallback.candidates[i].probability, full.candidates[i].probability);
+  }
+  ASSERT_TRUE(fallback.pnp);
+  EXPECT_EQ(fallback.pnp->num_inliers, full.pnp->num_inliers);
+  EXPECT_EQ(fallback.rover_pose->x_m, full.rover_pose->x_m);
+
+  FastPassOptions bad;
+  bad.checks = 0;
+  LocalizerOptions lo;
+  lo.fast_pass = bad;
+  EXPECT_FALSE(Localizer::Open(*dir_ + "/oracle.hmap", lo).ok());
+}
+
 // Runs `localizer image` on rover frame 5 with extra arguments; returns the exit code and leaves
 // stdout in *out and stderr in *err.
 int RunImageCli(const std::string& dir, const std::string& extra, std::string* out,
