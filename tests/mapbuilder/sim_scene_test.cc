@@ -83,6 +83,29 @@ MapQuality Evaluate(const BuildReport& r, const std::map<std::string, Eigen::Vec
   return q;
 }
 
+// Builds the map of a scene's survey video with the map builder's defaults plus the small-frame
+// settings the simulator's half-resolution video needs (harmless at full resolution: frames of
+// 400 px and more are not enlarged).
+Expected<BuildReport> BuildVideoMap(const std::string& video_path, const std::string& out) {
+  BuildOptions video = DefaultBuildOptions();
+  video.video_path = video_path;
+  video.out_package = out;
+  // The half-resolution frames have a quarter of the stills' area (256x192). At the default SURF
+  // threshold (1000) they give ~240 features; detecting on 2x enlarged frames
+  // (upsample_below_px) and lowering the threshold until 1500 are found (min_features) gives
+  // ~1050 and halves the centre error.
+  video.features.upsample_below_px = 400;
+  video.features.min_features = 1500;
+  return BuildMap(video);
+}
+
+MapQuality EvaluateVideo(const BuildReport& r, const std::string& scene_dir) {
+  return Evaluate(r, ReadTruthCentres(scene_dir + "/aerial/video_poses.csv"),
+                  [](const std::string& n) {
+                    return std::to_string(std::stoi(n.substr(6, 6)));  // frame_000012 -> "12".
+                  });
+}
+
 class SimScene : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
@@ -127,21 +150,10 @@ TEST_F(SimScene, StillsAndVideoBothGiveCompleteAccurateMaps) {
                                  [](const std::string& n) { return n; });
 
   // Video: keyframes frame_NNNNNN.png, video_cameras.json and video_telemetry.csv beside it.
-  BuildOptions video = DefaultBuildOptions();
-  video.video_path = *video_path_;
-  video.out_package = *dir_ + "/video.hmap";
-  // The frames have a quarter of the stills' area (256x192). At the default SURF threshold (1000)
-  // they give ~240 features; detecting on 2x enlarged frames (upsample_below_px) and lowering the
-  // threshold until 1500 are found (min_features) gives ~1050 and halves the centre error.
-  video.features.upsample_below_px = 400;
-  video.features.min_features = 1500;
-  auto rv = BuildMap(video);
+  auto rv = BuildVideoMap(*video_path_, *dir_ + "/video.hmap");
   ASSERT_TRUE(rv.ok()) << rv.status().ToString();
   EXPECT_EQ(rv->georef_method, "gps-sim3");
-  const MapQuality qv =
-      Evaluate(*rv, ReadTruthCentres(*dir_ + "/aerial/video_poses.csv"), [](const std::string& n) {
-        return std::to_string(std::stoi(n.substr(6, 6)));  // frame_000012.png -> "12".
-      });
+  const MapQuality qv = EvaluateVideo(*rv, *dir_);
 
   std::printf(
       "stills: %d/%d registered, centres %.4f m RMS, reprojection %.3f px, %lld landmarks, "
@@ -165,13 +177,45 @@ TEST_F(SimScene, StillsAndVideoBothGiveCompleteAccurateMaps) {
   // Stills/video ratio: the stills reach 0.42 / 0.41 / 0.28 cm, so the video map is 2.1-3.4x
   // worse in metres (was 3.9x) but 1.1-1.7x in pixels of each input's ground sampling distance
   // (1.75 vs 0.875 cm/px): at half the stills' resolution "the same quality" holds per pixel,
-  // not in metres (docs/mapbuilder.md, video map quality).
+  // not in metres; at the stills' resolution it holds in metres (next test; docs/mapbuilder.md,
+  // video map quality).
   EXPECT_GE(qv.offered, 30);
   EXPECT_GE(qv.registered, qv.offered - 1);
   EXPECT_LT(qv.centre_rms_m, 0.015);
   EXPECT_LT(rv->mean_reprojection_error_px, 0.75);
   // Both are metric through the GPS (sigma 0.5 m horizontally over a ~4 m survey): scale to 20 %.
   EXPECT_NEAR(qs.scale, 1.0, 0.2);
+  EXPECT_NEAR(qv.scale, 1.0, 0.2);
+}
+
+TEST_F(SimScene, VideoAtTheStillsResolutionIsAsGoodAsTheStills) {
+  // The same flight (seed 1: the same stills as the fixture's scene, whose map is 0.42 cm, 28/28)
+  // with the video camera at the still camera's resolution (512x384): what remains of the gap
+  // above is then the video's own cost (H.264 at CRF 18, keyframes picked from a stream). Measured
+  // 0.46 cm and 44/44 (seed 2: 0.46 vs the stills' 0.41 cm, 45/45), 1.08-1.13x the stills.
+  const std::string dir = *dir_ + "/full_resolution_video";
+  auto o = sim::SceneOptions::FromPreset("small", sim::TerrainType::kRich, /*seed=*/1);
+  ASSERT_TRUE(o.ok()) << o.status().ToString();
+  o->video_scale = 1.0;
+  o->write_aerial = false;  // The video only.
+  o->write_rover_images = false;
+  o->write_truth_images = false;
+  auto scene = sim::WriteScene(*o, dir);
+  ASSERT_TRUE(scene.ok()) << scene.status().ToString();
+  ASSERT_FALSE(scene->video_path.empty());
+  auto rv = BuildVideoMap(scene->video_path, dir + "/video.hmap");
+  ASSERT_TRUE(rv.ok()) << rv.status().ToString();
+  const MapQuality qv = EvaluateVideo(*rv, dir);
+  std::printf(
+      "full-resolution video: %d/%d keyframes registered, centres %.4f m RMS, reprojection "
+      "%.3f px\n",
+      qv.registered, qv.offered, qv.centre_rms_m, rv->mean_reprojection_error_px);
+  EXPECT_GE(qv.offered, 30);
+  EXPECT_GE(qv.registered, qv.offered - 1);
+  // The stills' bar (centres < 1 cm, reprojection < 1 px, all registered) with a margin to spare,
+  // and within 1.4x the stills' 0.42 cm.
+  EXPECT_LT(qv.centre_rms_m, 1.4 * 0.0042);
+  EXPECT_LT(rv->mean_reprojection_error_px, 0.7);
   EXPECT_NEAR(qv.scale, 1.0, 0.2);
 }
 
