@@ -11,6 +11,11 @@ helimap_add_test(mapbuilder matching SRCS matching_test.cc DEPS helimap_mapbuild
 if(HELIMAP_MAPBUILDER_PIPELINE)
   helimap_add_test(mapbuilder pipeline SRCS pipeline_test.cc DEPS helimap_mapbuilder TIMEOUT 900)
 endif()
+if(HELIMAP_MAPBUILDER_PIPELINE)
+  # The 75 real Caliterra photographs (skipped when ../shared/datasets/caliterra is absent).
+  helimap_add_test(mapbuilder caliterra SRCS caliterra_test.cc DEPS helimap_mapbuilder LABELS e2e
+    TIMEOUT 1500)
+endif()
 if(HELIMAP_MAPBUILDER_PIPELINE AND TARGET helimap_sim)
   helimap_add_test(mapbuilder sim_scene SRCS sim_scene_test.cc DEPS helimap_mapbuilder helimap_sim
     TIMEOUT 900)
