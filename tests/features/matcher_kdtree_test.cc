@@ -21,40 +21,15 @@
 
 #include "base/checksum.h"
 #include "features/matcher.h"
+#include "tests/features/synthetic_descriptors.h"
 
 namespace helimap::features {
 namespace {
 
+using test_data::NoisyCopies;
+// 40 clusters: the golden tree hashes below were computed on these sets.
 cv::Mat ClusteredFloat(int rows, int dim, uint64_t seed) {
-  cv::RNG rng(seed);
-  cv::Mat centres(40, dim, CV_32F);
-  rng.fill(centres, cv::RNG::UNIFORM, 0.0, 1.0);
-  cv::Mat out(rows, dim, CV_32F);
-  for (int r = 0; r < rows; ++r) {
-    const int c = rng.uniform(0, 40);
-    for (int d = 0; d < dim; ++d) {
-      out.at<float>(r, d) = centres.at<float>(c, d) + static_cast<float>(rng.gaussian(0.15));
-    }
-  }
-  return out;
-}
-
-cv::Mat NoisyCopies(const cv::Mat& train, int rows, double sigma, uint64_t seed) {
-  cv::RNG rng(seed);
-  cv::Mat out = train.rowRange(0, rows).clone();
-  cv::Mat noise(out.size(), out.type());
-  if (out.type() == CV_32F) {
-    rng.fill(noise, cv::RNG::NORMAL, 0.0, sigma);
-    out += noise;
-  } else {
-    cv::Mat f;
-    out.convertTo(f, CV_32F);
-    cv::Mat n(out.size(), CV_32F);
-    rng.fill(n, cv::RNG::NORMAL, 0.0, sigma);
-    f += n;
-    f.convertTo(out, CV_8U);
-  }
-  return out;
+  return test_data::ClusteredFloat(rows, dim, seed, 40);
 }
 
 // ---- The reference: the documented blob layout and the search as docs/features.md states it. ----

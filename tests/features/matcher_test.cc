@@ -9,35 +9,13 @@
 #include <vector>
 
 #include "base/checksum.h"
+#include "tests/features/synthetic_descriptors.h"
 
 namespace helimap::features {
 namespace {
 
-// Clustered float descriptors resembling real ones: `rows` points around 50 centres in `dim`
-// dimensions.
-cv::Mat ClusteredFloat(int rows, int dim, uint64_t seed) {
-  cv::RNG rng(seed);
-  cv::Mat centres(50, dim, CV_32F);
-  rng.fill(centres, cv::RNG::UNIFORM, 0.0, 1.0);
-  cv::Mat out(rows, dim, CV_32F);
-  for (int r = 0; r < rows; ++r) {
-    const int c = rng.uniform(0, 50);
-    for (int d = 0; d < dim; ++d) {
-      out.at<float>(r, d) = centres.at<float>(c, d) + static_cast<float>(rng.gaussian(0.15));
-    }
-  }
-  return out;
-}
-
-// Queries: noisy copies of the first `rows` train rows.
-cv::Mat NoisyCopies(const cv::Mat& train, int rows, double sigma, uint64_t seed) {
-  cv::RNG rng(seed);
-  cv::Mat out = train.rowRange(0, rows).clone();
-  cv::Mat noise(out.size(), CV_32F);
-  rng.fill(noise, cv::RNG::NORMAL, 0.0, sigma);
-  out += noise;
-  return out;
-}
+using test_data::ClusteredFloat;
+using test_data::NoisyCopies;
 
 cv::Mat RandomBinary(int rows, int bytes, uint64_t seed) {
   cv::RNG rng(seed);

@@ -47,6 +47,32 @@ class SimEndToEnd : public ::testing::Test {
   static testing::OracleMapSummary* summary_;
 };
 std::string* SimEndToEnd::dir_ = nullptr;
+
+// Rover frame 5 of the fixture's traverse with its camera and mount.
+struct RoverFrame {
+  bool ok = false;
+  std::string error;
+  CameraIntrinsics camera;
+  CameraMount mount;
+  cv::Mat image;
+};
+RoverFrame Frame5(const std::string& dir) {
+  RoverFrame f;
+  auto camera = ReadCameraJson(dir + "/rover/cameras.json");
+  auto mount = ReadMountJson(dir + "/rover/mount.json");
+  auto image = ReadImage(dir + "/rover/images/000005.png");
+  if (!camera.ok() || !mount.ok() || !image.ok()) {
+    f.error = !camera.ok()  ? camera.status().ToString()
+              : !mount.ok() ? mount.status().ToString()
+                            : image.status().ToString();
+    return f;
+  }
+  f.camera = *camera;
+  f.mount = *mount;
+  f.image = *image;
+  f.ok = true;
+  return f;
+}
 testing::OracleMapSummary* SimEndToEnd::summary_ = nullptr;
 
 TEST_F(SimEndToEnd, OracleMapHasMultiViewLandmarks) {
@@ -107,19 +133,19 @@ TEST_F(SimEndToEnd, TraverseConvergesAndStaysWithinHalfAMetre) {
 TEST_F(SimEndToEnd, PerspectiveMatchingFailsWhereBirdsEyeSucceeds) {
   // The reason the bird's-eye view is the default: the same frame without it matches no map image
   // strongly (45 deg oblique view vs nadir stills), with it several.
-  auto camera = ReadCameraJson(*dir_ + "/rover/cameras.json");
-  auto mount = ReadMountJson(*dir_ + "/rover/mount.json");
-  ASSERT_TRUE(camera.ok() && mount.ok());
-  auto image = ReadImage(*dir_ + "/rover/images/000005.png");
-  ASSERT_TRUE(image.ok());
+  const RoverFrame f = Frame5(*dir_);
+  ASSERT_TRUE(f.ok) << f.error;
+  const auto& camera = f.camera;
+  const auto& mount = f.mount;
+  const auto& image = f.image;
   LocalizerOptions lo;
-  lo.mount = *mount;
+  lo.mount = mount;
   auto bev = Localizer::Open(*dir_ + "/oracle.hmap", lo);
   lo.birds_eye = false;
   auto persp = Localizer::Open(*dir_ + "/oracle.hmap", lo);
   ASSERT_TRUE(bev.ok() && persp.ok());
-  auto rb = bev->LocalizeImage(*image, *camera, nullptr);
-  auto rp = persp->LocalizeImage(*image, *camera, nullptr);
+  auto rb = bev->LocalizeImage(image, camera, nullptr);
+  auto rp = persp->LocalizeImage(image, camera, nullptr);
   ASSERT_TRUE(rb.ok() && rp.ok());
   EXPECT_TRUE(rb->localized);
   EXPECT_GE(rb->candidates.size(), 3u);
@@ -161,18 +187,18 @@ TEST_F(SimEndToEnd, SequenceCliOutputIsScoredByEvaluate) {
 }
 
 TEST_F(SimEndToEnd, FastPassIsKeptOnlyWithAnUnambiguousPoseElseTheFullSearchRuns) {
-  auto camera = ReadCameraJson(*dir_ + "/rover/cameras.json");
-  auto mount = ReadMountJson(*dir_ + "/rover/mount.json");
-  ASSERT_TRUE(camera.ok() && mount.ok());
-  auto image = ReadImage(*dir_ + "/rover/images/000005.png");
-  ASSERT_TRUE(image.ok());
+  const RoverFrame f = Frame5(*dir_);
+  ASSERT_TRUE(f.ok) << f.error;
+  const auto& camera = f.camera;
+  const auto& mount = f.mount;
+  const auto& image = f.image;
   const auto localize = [&](const FastPassOptions& fp) {
     LocalizerOptions lo;
-    lo.mount = *mount;
+    lo.mount = mount;
     lo.fast_pass = fp;
     auto loc = Localizer::Open(*dir_ + "/oracle.hmap", lo);
     EXPECT_TRUE(loc.ok()) << loc.status().ToString();
-    auto r = loc->LocalizeImage(*image, *camera, nullptr);
+    auto r = loc->LocalizeImage(image, camera, nullptr);
     EXPECT_TRUE(r.ok()) << r.status().ToString();
     return std::move(r).value();
   };
