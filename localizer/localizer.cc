@@ -913,9 +913,8 @@ Expected<LocalizationResult> Localizer::LocalizeImage(const cv::Mat& image,
     result.timings.total_ms = MsSince(t_start);
     return result;
   }
-  const std::optional<BirdsEyeView>& bev_view = bev;
   const auto run = [&](const features::ImageFeatures& f, int checks, LocalizationResult* r) {
-    return m.MatchScoreAndPose(f, checks, camera, pnp_camera, bev_view, prior, r);
+    return m.MatchScoreAndPose(f, checks, camera, pnp_camera, bev, prior, r);
   };
   // The fast first pass (FastPassOptions): the strongest points with a lighter search, kept when
   // its pose is unambiguous; otherwise the full search below.

@@ -81,7 +81,7 @@ struct GroundRansacOptions {
 // has a PnP pose with at least `accept_pnp_inliers` inliers (after per-image RANSAC, so an
 // unambiguous view); otherwise the query is localized again with all points and the full search
 // (the extraction is not repeated; the timings include both passes). Well-textured views are
-// decided by the first pass (the registrator benchmark, docs/localizer.md: 67 -> ~47 ms per query
+// decided by the first pass (the registrator benchmark, docs/localizer.md: 67 -> 51 ms per query
 // on a 1326-image map at the same recall); hard ones (a changed sun, poor texture, aliasing) get
 // the full search as before.
 struct FastPassOptions {
