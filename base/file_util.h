@@ -85,6 +85,11 @@ class MappedFile {
 // True when `path` names an existing regular file or directory.
 bool PathExists(const std::string& path);
 
+// The path of the executable `name`: itself when it contains a '/' and is executable, else the
+// first executable `dir/name` over the directories of $PATH (/usr/bin:/bin when unset); "" when
+// there is none.
+std::string FindExecutable(const std::string& name);
+
 // Creates `path` and missing parents; OK if it already exists as a directory.
 Status CreateDirectories(const std::string& path);
 

@@ -168,18 +168,22 @@ struct Lanes8 {
 #endif
 };
 
-float L2SquaredFloat(const uint8_t* a, const uint8_t* b, int cols) {
-  const float* x = reinterpret_cast<const float*>(a);
-  const float* y = reinterpret_cast<const float*>(b);
-  Lanes8 lanes;
-  int i = 0;
-  for (; i + 8 <= cols; i += 8) lanes.Add8(x + i, y + i);
-  float sum = lanes.Combine();
+// The end of both L2 sums from dimension `i` on: the remaining blocks of 8 into the lanes, the
+// lanes combined, then the last cols % 8 terms in order.
+float FinishL2(Lanes8* lanes, const float* x, const float* y, int i, int cols) {
+  for (; i + 8 <= cols; i += 8) lanes->Add8(x + i, y + i);
+  float sum = lanes->Combine();
   for (; i < cols; ++i) {
     const float d = x[i] - y[i];
     sum += d * d;
   }
   return sum;
+}
+
+float L2SquaredFloat(const uint8_t* a, const uint8_t* b, int cols) {
+  Lanes8 lanes;
+  return FinishL2(&lanes, reinterpret_cast<const float*>(a), reinterpret_cast<const float*>(b), 0,
+                  cols);
 }
 
 // L2SquaredFloat() with early abandoning (as FLANN's distance functors): every 16 dimensions the
@@ -198,13 +202,7 @@ float L2SquaredFloatBounded(const float* x, const float* y, int cols, float boun
       if (partial > bound) return partial;
     }
   }
-  for (; i + 8 <= cols; i += 8) lanes.Add8(x + i, y + i);
-  float sum = lanes.Combine();
-  for (; i < cols; ++i) {
-    const float d = x[i] - y[i];
-    sum += d * d;
-  }
-  return sum;
+  return FinishL2(&lanes, x, y, i, cols);
 }
 
 float L2SquaredUint8(const uint8_t* a, const uint8_t* b, int cols) {

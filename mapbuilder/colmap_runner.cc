@@ -27,21 +27,6 @@ namespace helimap {
 namespace mapbuilder {
 namespace {
 
-// Finds `program` in PATH (or returns it when it contains a '/').
-std::string FindProgram(const std::string& program) {
-  if (program.find('/') != std::string::npos) {
-    return access(program.c_str(), X_OK) == 0 ? program : "";
-  }
-  const char* path = std::getenv("PATH");
-  std::stringstream ss(path ? path : "/usr/bin:/bin");
-  std::string dir;
-  while (std::getline(ss, dir, ':')) {
-    const std::string candidate = (dir.empty() ? "." : dir) + "/" + program;
-    if (access(candidate.c_str(), X_OK) == 0) return candidate;
-  }
-  return "";
-}
-
 std::string FormatDouble(double v) {
   char buf[64];
   std::snprintf(buf, sizeof(buf), "%.6g", v);
@@ -59,7 +44,7 @@ Expected<SubprocessResult> RunSubprocess(const std::vector<std::string>& argv,
                                          const SubprocessOptions& options) {
   HELIMAP_RETURN_IF_ERROR(options.Check());
   if (argv.empty()) return Status::InvalidArgument("RunSubprocess: empty command");
-  const std::string exe = FindProgram(argv[0]);
+  const std::string exe = FindExecutable(argv[0]);
   if (exe.empty()) {
     return Status::NotFound(argv[0] +
                             ": program not found in PATH (install it, e.g. "

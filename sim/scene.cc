@@ -101,20 +101,6 @@ std::vector<std::string> Split(const std::string& text) {
   return words;
 }
 
-// The path of the executable `name` (itself when it contains a '/', else found in PATH), or "".
-std::string FindExecutable(const std::string& name) {
-  if (name.empty()) return "";
-  if (name.find('/') != std::string::npos) return access(name.c_str(), X_OK) == 0 ? name : "";
-  const char* path = std::getenv("PATH");
-  std::stringstream dirs(path ? path : "/usr/bin:/bin");
-  std::string d;
-  while (std::getline(dirs, d, ':')) {
-    const std::string candidate = (d.empty() ? "." : d) + "/" + name;
-    if (access(candidate.c_str(), X_OK) == 0) return candidate;
-  }
-  return "";
-}
-
 // Encodes 8-bit BGR frames to an MP4 by piping them to the ffmpeg command-line tool (raw video on
 // its stdin). OpenCV 4.6's writer hard-codes x264's CRF 23 and has no property to change it (its
 // OPENCV_FFMPEG_WRITER_OPTIONS only selects hardware acceleration), so the simulator drives

@@ -104,5 +104,15 @@ TEST(Base, ArgParserParsesAndRejects) {
   EXPECT_EQ(bad.Parse(2, argv2).code(), StatusCode::kInvalidArgument);
 }
 
+TEST(FileUtil, FindExecutableSearchesThePath) {
+  const std::string sh = FindExecutable("sh");
+  ASSERT_FALSE(sh.empty());
+  EXPECT_EQ(sh.substr(sh.size() - 3), "/sh");
+  EXPECT_EQ(FindExecutable(sh), sh);  // A path is checked, not searched.
+  EXPECT_EQ(FindExecutable("helimap-no-such-program"), "");
+  EXPECT_EQ(FindExecutable("/nonexistent/sh"), "");
+  EXPECT_EQ(FindExecutable(""), "");
+}
+
 }  // namespace
 }  // namespace helimap
