@@ -223,22 +223,8 @@ std::vector<MapperModel> ListMapperModels(const std::string& output_path) {
   return models;
 }
 
-Expected<MapperResult> RunColmapMapper(const std::string& database_path,
-                                       const std::string& image_path,
-                                       const std::string& output_path, const std::string& log_path,
-                                       int num_images, const MapperOptions& o) {
-  HELIMAP_RETURN_IF_ERROR(o.Check());
-  if (!PathExists(database_path)) return Status::NotFound(database_path + ": no database");
-  HELIMAP_RETURN_IF_ERROR(CreateDirectories(output_path));
-  std::vector<std::string> argv = {
-      o.colmap_executable,
-      "mapper",
-      "--database_path",
-      database_path,
-      "--image_path",
-      image_path,
-      "--output_path",
-      output_path,
+std::vector<std::string> MapperFlags(const MapperOptions& o) {
+  std::vector<std::string> f = {
       "--Mapper.num_threads",
       std::to_string(o.num_threads),
       "--Mapper.init_min_tri_angle",
@@ -268,7 +254,45 @@ Expected<MapperResult> RunColmapMapper(const std::string& database_path,
       "--Mapper.multiple_models",
       o.multiple_models ? "1" : "0",
   };
-  for (const auto& a : o.extra_args) argv.push_back(a);
+  for (const auto& a : o.extra_args) f.push_back(a);
+  return f;
+}
+
+Status RunColmapTool(const std::string& tool, const std::vector<std::string>& args,
+                     const std::string& log_path, const MapperOptions& o) {
+  HELIMAP_RETURN_IF_ERROR(o.Check());
+  std::vector<std::string> argv = {o.colmap_executable, tool};
+  argv.insert(argv.end(), args.begin(), args.end());
+  SubprocessOptions so;
+  so.log_path = log_path;
+  so.timeout_s = o.timeout_s;
+  so.extra_env = {"QT_QPA_PLATFORM=offscreen"};
+  HLOG(INFO) << "running colmap " << tool << " (log: " << log_path << ")";
+  HELIMAP_ASSIGN_OR_RETURN(const SubprocessResult r, RunSubprocess(argv, so));
+  std::string what;
+  if (r.timed_out) {
+    what = "exceeded the time limit of " + FormatDouble(o.timeout_s) + " s";
+  } else if (r.signal != 0) {
+    what = "crashed with signal " + std::to_string(r.signal);
+  } else if (r.exit_code != 0) {
+    what = "exited with status " + std::to_string(r.exit_code);
+  }
+  if (what.empty()) return Status::Ok();
+  return Status::ExternalError("colmap " + tool + " " + what + " (see " + log_path +
+                               "); last output:\n" + r.tail);
+}
+
+Expected<MapperResult> RunColmapMapper(const std::string& database_path,
+                                       const std::string& image_path,
+                                       const std::string& output_path, const std::string& log_path,
+                                       int num_images, const MapperOptions& o) {
+  HELIMAP_RETURN_IF_ERROR(o.Check());
+  if (!PathExists(database_path)) return Status::NotFound(database_path + ": no database");
+  HELIMAP_RETURN_IF_ERROR(CreateDirectories(output_path));
+  std::vector<std::string> argv = {o.colmap_executable, "mapper",       "--database_path",
+                                   database_path,       "--image_path", image_path,
+                                   "--output_path",     output_path};
+  for (const auto& a : MapperFlags(o)) argv.push_back(a);
 
   Progress progress("mapper: registered images", std::max(1, num_images));
   static const std::regex kRegistering(R"(Registering image #(\d+) \((\d+)\))");

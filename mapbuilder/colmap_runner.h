@@ -62,6 +62,17 @@ struct MapperOptions {
   Status Check() const;
 };
 
+// The --Mapper.* flags of `options` (shared by mapper, mapper --input_path and
+// point_triangulator), extra_args last.
+std::vector<std::string> MapperFlags(const MapperOptions& options);
+
+// Runs `colmap TOOL ARGS...` headless (QT_QPA_PLATFORM=offscreen) with options.colmap_executable
+// and options.timeout_s, output appended to `log_path`. NotFound when COLMAP is missing;
+// ExternalError naming the tool and the log, with its last lines, on a non-zero exit, a crash or a
+// timeout.
+Status RunColmapTool(const std::string& tool, const std::vector<std::string>& args,
+                     const std::string& log_path, const MapperOptions& options);
+
 // One sub-model folder written by the mapper.
 struct MapperModel {
   std::string path;          // OUTPUT/N

@@ -87,10 +87,15 @@ VerifiedPair VerifyPair(const std::vector<cv::Point2f>& points1,
     cv::Mat e = k2.t() * f * k1;
     out.E = ToArray(e);
   }
+  // As COLMAP's two-view estimator: where the homography explains (almost) as many matches as F,
+  // the scene is planar for this pair and the pair's inliers are the homography's. Over flat
+  // ground the F inlier set also admits matches that slide along the epipolar lines.
+  const bool planar = out.num_h_inliers >= options.max_h_inlier_ratio * static_cast<double>(num_f);
+  const cv::Mat& mask = planar ? h_mask : f_mask;
   for (int m = 0; m < n; ++m) {
-    if (f_mask.at<uchar>(m)) out.inliers.push_back(matches[static_cast<size_t>(m)]);
+    if (mask.at<uchar>(m)) out.inliers.push_back(matches[static_cast<size_t>(m)]);
   }
-  if (out.num_h_inliers >= options.max_h_inlier_ratio * static_cast<double>(num_f)) {
+  if (planar) {
     out.config = VerifiedConfig::kPlanar;
   } else {
     out.config = calibrated ? VerifiedConfig::kCalibrated : VerifiedConfig::kUncalibrated;

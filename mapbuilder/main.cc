@@ -17,6 +17,80 @@ namespace {
 
 constexpr char kProgram[] = "mapbuilder";
 
+std::string FormatFraction(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%.2f", v);
+  return buf;
+}
+
+// The mapper's models and what the merge and rescue passes made of them.
+void PrintModels(const BuildReport& r) {
+  const CompletionResult& c = r.completion;
+  if (r.num_models > 1) {
+    std::printf("models:       %d from the mapper (images:", r.num_models);
+    for (long long n : r.model_sizes) std::printf(" %lld", n);
+    std::printf(")%s\n", c.merged ? "" : ", not merged");
+    for (const auto& p : c.placements) {
+      if (p.model == 0) continue;
+      if (p.placed) {
+        std::printf("  model %d (%lld images) placed by GPS (RMS %.2f m) and merged\n", p.model,
+                    p.num_images, p.gps_rms_m);
+      } else {
+        std::printf("  model %d (%lld images) %s\n", p.model, p.num_images, p.reason.c_str());
+      }
+    }
+  }
+  if (c.merged) {
+    std::printf("merge:        %d -> %d images in one model\n", c.registered_mapper,
+                c.registered_merged);
+  }
+  if (c.rescue_ran) {
+    std::printf("rescue:       %lld new pairs, %lld verified; %d -> %d images registered\n",
+                c.rescue_pairs, c.rescue_verified, c.registered_merged, c.registered_final);
+  }
+}
+
+// Every offered image that is not in the map, with the reason.
+void PrintNotInMap(const BuildReport& r) {
+  int n = 0;
+  for (const auto& io : r.images) n += io.registered ? 0 : 1;
+  n += static_cast<int>(r.skipped.size());
+  if (n == 0) return;
+  std::printf("not in the map: %d of %d offered images\n", n, r.num_input_images);
+  for (const auto& s : r.skipped)
+    std::printf("  %s: skipped: %s\n", s.name.c_str(), s.reason.c_str());
+  for (const auto& io : r.images) {
+    if (!io.registered) std::printf("  %s: %s\n", io.name.c_str(), io.reason.c_str());
+  }
+}
+
+void PrintSummary(const BuildReport& r) {
+  std::printf("package:      %s\n", r.package_path.c_str());
+  std::printf("images:       %d offered, %d used, %zu skipped, %d registered\n", r.num_input_images,
+              r.num_used_images, r.skipped.size(), r.num_registered);
+  std::printf("landmarks:    %lld (mean track %.2f, mean reprojection error %.3f px)\n",
+              r.num_landmarks, r.mean_track_length, r.mean_reprojection_error_px);
+  std::printf("pairs:        %lld selected (%s), %lld verified\n", r.num_pairs,
+              r.pair_strategy.c_str(), r.num_verified_pairs);
+  PrintModels(r);
+  if (r.geo_registered) {
+    std::printf(
+        "georef:       GPS similarity, %d inliers, RMS %.2f m (all %.2f m: horizontal %.2f m, "
+        "vertical %.2f m)\n",
+        r.gps_inliers, r.gps_rms_m, r.gps_rms_all_m, r.gps_rms_horizontal_m, r.gps_rms_vertical_m);
+  } else {
+    std::printf("georef:       %s (no geo-reference)\n", r.georef_method.c_str());
+  }
+  double total = 0;
+  for (const auto& t : r.timings) {
+    std::printf("  %-9s %8.1f s%s\n", t.stage.c_str(), t.seconds, t.resumed ? " (resumed)" : "");
+    total += t.seconds;
+  }
+  std::printf("  %-9s %8.1f s\n", "total", total);
+  std::printf("report:       %s, %s\n", r.report_json_path.c_str(), r.report_png_path.c_str());
+  PrintNotInMap(r);
+}
+
 int Build(int argc, const char* const* argv) {
   const BuildOptions d = DefaultBuildOptions();
   ArgParser args("mapbuilder build",
@@ -89,6 +163,14 @@ int Build(int argc, const char* const* argv) {
   args.AddOption("target-overlap", "video: keyframe when overlap with the last drops below",
                  std::to_string(d.keyframes.target_overlap));
   args.AddOption("dataset-name", "name stored in the package (default: input folder name)");
+  args.AddOption("min-registered",
+                 "fail (exit 3) when fewer than this fraction of the offered images are in the "
+                 "map; the package is then written as <out>.incomplete.hmap for inspection",
+                 FormatFraction(d.min_registered));
+  args.AddFlag("no-merge", "do not merge the mapper's models by their GPS");
+  args.AddFlag("no-rescue", "no second pass for images the map does not hold");
+  args.AddOption("rescue-neighbors", "rescue: nearest images by GPS paired with a left-out image",
+                 std::to_string(d.completion.rescue_neighbors));
   args.AddFlag("force", "ignore completed stages and run everything again");
   if (Status s = args.Parse(argc, argv, 2); !s.ok()) return ExitWithError(kProgram, s);
   if (args.help_requested()) {
@@ -196,34 +278,24 @@ int Build(int argc, const char* const* argv) {
       return ExitWithError(kProgram, s);
     }
   }
+  if (Status s = get_double("min-registered", &o.min_registered); !s.ok()) {
+    return ExitWithError(kProgram, s);
+  }
+  if (Status s = get_int("rescue-neighbors", &o.completion.rescue_neighbors); !s.ok()) {
+    return ExitWithError(kProgram, s);
+  }
+  o.completion.merge = !args.Flag("no-merge");
+  o.completion.rescue = !args.Flag("no-rescue");
   auto report = BuildMap(o);
   if (!report.ok()) return ExitWithError(kProgram, report.status());
-  const BuildReport& r = *report;
-  std::printf("package:      %s\n", r.package_path.c_str());
-  std::printf("images:       %d offered, %d used, %zu skipped, %d registered\n", r.num_input_images,
-              r.num_used_images, r.skipped.size(), r.num_registered);
-  for (const auto& s : r.skipped)
-    std::printf("  skipped %s: %s\n", s.name.c_str(), s.reason.c_str());
-  std::printf("landmarks:    %lld (mean track %.2f, mean reprojection error %.3f px)\n",
-              r.num_landmarks, r.mean_track_length, r.mean_reprojection_error_px);
-  std::printf("pairs:        %lld selected (%s), %lld verified\n", r.num_pairs,
-              r.pair_strategy.c_str(), r.num_verified_pairs);
-  if (r.num_models > 1) std::printf("models:       %d (kept the largest)\n", r.num_models);
-  if (r.geo_registered) {
-    std::printf(
-        "georef:       GPS similarity, %d inliers, RMS %.2f m (all %.2f m: horizontal %.2f m, "
-        "vertical %.2f m)\n",
-        r.gps_inliers, r.gps_rms_m, r.gps_rms_all_m, r.gps_rms_horizontal_m, r.gps_rms_vertical_m);
-  } else {
-    std::printf("georef:       %s (no geo-reference)\n", r.georef_method.c_str());
+  PrintSummary(*report);
+  if (!report->complete) {
+    std::fprintf(stderr,
+                 "mapbuilder: the map is incomplete: %s; written for inspection only as %s "
+                 "(see 'not in the map' above; lower --min-registered to accept it)\n",
+                 report->failure.c_str(), report->package_path.c_str());
+    return 3;
   }
-  double total = 0;
-  for (const auto& t : r.timings) {
-    std::printf("  %-9s %8.1f s%s\n", t.stage.c_str(), t.seconds, t.resumed ? " (resumed)" : "");
-    total += t.seconds;
-  }
-  std::printf("  %-9s %8.1f s\n", "total", total);
-  std::printf("report:       %s, %s\n", r.report_json_path.c_str(), r.report_png_path.c_str());
   return 0;
 }
 

@@ -6,19 +6,24 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <map>
 #include <mutex>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <thread>
 
 #include "base/checksum.h"
 #include "base/file_util.h"
 #include "base/logging.h"
+#include "base/parallel.h"
 #include "colmap_io/database.h"
 #include "colmap_io/model.h"
 #include "featuredb/map_data.h"
 #include "featuredb/package_writer.h"
 #include "features/feature_config.h"
 #include "mapbuilder/feature_cache.h"
+#include "mapbuilder/model_completion.h"
+#include "mapbuilder/pair_matching.h"
 #include "mapbuilder/report.h"
 #include "mapbuilder/telemetry.h"
 
@@ -45,6 +50,10 @@ Status BuildOptions::Check() const {
   HELIMAP_RETURN_IF_ERROR(pairs.Check());
   HELIMAP_RETURN_IF_ERROR(verification.Check());
   HELIMAP_RETURN_IF_ERROR(mapper.Check());
+  HELIMAP_RETURN_IF_ERROR(completion.Check());
+  if (!(min_registered >= 0.0 && min_registered <= 1.0)) {
+    return Status::InvalidArgument("min_registered (--min-registered) must be in [0, 1]");
+  }
   HELIMAP_RETURN_IF_ERROR(ellipsoid.Check());
   HELIMAP_RETURN_IF_ERROR(georef.Check());
   if (scale_hint.kind != geo::MetricScaleHint::Kind::kNone && !(scale_hint.value_m > 0.0)) {
@@ -338,18 +347,6 @@ std::string FeatureFilePath(const std::string& work, size_t index) {
   return work + buf;
 }
 
-// Runs body(i) for i in [0, n) on `threads` workers.
-void ParallelFor(int n, int threads, const std::function<void(int)>& body) {
-  std::atomic<int> next{0};
-  std::vector<std::thread> pool;
-  for (int t = 0; t < std::max(1, threads); ++t) {
-    pool.emplace_back([&] {
-      for (int i = next++; i < n; i = next++) body(i);
-    });
-  }
-  for (auto& th : pool) th.join();
-}
-
 // uint8 copy of descriptors for the database (COLMAP's mapper ignores them; other COLMAP tools
 // expect uint8): float rows become 128 + 255 * value, clamped (SURF components lie in [-1, 1]).
 colmap::DescriptorMatrix QuantizeDescriptors(const features::ImageFeatures& f) {
@@ -371,22 +368,6 @@ colmap::DescriptorMatrix QuantizeDescriptors(const features::ImageFeatures& f) {
     }
   }
   return d;
-}
-
-cv::Mat CalibrationMatrix(const CameraIntrinsics& c) {
-  cv::Mat k = cv::Mat::eye(3, 3, CV_64F);
-  const int n = CameraModelNumParams(c.model);
-  const bool single_f = n == 3 || c.model == "SIMPLE_RADIAL" || c.model == "RADIAL" ||
-                        c.model == "SIMPLE_RADIAL_FISHEYE" || c.model == "RADIAL_FISHEYE";
-  const double fx = c.params[0];
-  const double fy = single_f ? c.params[0] : c.params[1];
-  const double cx = single_f ? c.params[1] : c.params[2];
-  const double cy = single_f ? c.params[2] : c.params[3];
-  k.at<double>(0, 0) = fx;
-  k.at<double>(1, 1) = fy;
-  k.at<double>(0, 2) = cx;
-  k.at<double>(1, 2) = cy;
-  return k;
 }
 
 // Every option of the extractor, from the same serialization the package stores (so a new option
@@ -416,6 +397,99 @@ std::vector<float> RowAsFloats(const cv::Mat& d, int row, features::DescriptorTy
     }
   }
   return v;
+}
+
+// The features of every database image (index u = id - 1) and their cameras' calibration.
+Expected<MatchingImages> LoadMatchingImages(const std::string& work, const InputSet& input,
+                                            const std::vector<int>& used, int threads) {
+  const int n = static_cast<int>(used.size());
+  MatchingImages m;
+  m.features.resize(static_cast<size_t>(n));
+  std::vector<Status> errs(static_cast<size_t>(n));
+  ParallelFor(n, threads, [&](int u) {
+    auto f =
+        ReadFeatureFile(FeatureFilePath(work, static_cast<size_t>(used[static_cast<size_t>(u)])));
+    if (f.ok()) {
+      m.features[static_cast<size_t>(u)] = std::move(f).value();
+    } else {
+      errs[static_cast<size_t>(u)] = f.status();
+    }
+  });
+  for (const auto& e : errs) HELIMAP_RETURN_IF_ERROR(e);
+  for (int u = 0; u < n; ++u) {
+    const auto& c = input.cameras[static_cast<size_t>(
+        input.images[static_cast<size_t>(used[static_cast<size_t>(u)])].camera)];
+    m.calibration.push_back(CalibrationMatrix(c.model, c.params));
+  }
+  return m;
+}
+
+}  // namespace
+
+std::string IncompletePackagePath(const std::string& out_package) {
+  const fs::path p(out_package);
+  return (p.parent_path() / (p.stem().string() + ".incomplete" + p.extension().string())).string();
+}
+
+namespace {
+
+PairMatchingOptions MatchingOptionsOf(const BuildOptions& o) {
+  PairMatchingOptions m;
+  m.matcher = o.matcher;
+  m.mutual_matches = o.mutual_matches;
+  m.verification = o.verification;
+  m.num_threads = o.num_threads;
+  return m;
+}
+
+json CompletionToJson(const CompletionResult& c) {
+  json j;
+  j["merged"] = c.merged;
+  j["registered_mapper"] = c.registered_mapper;
+  j["registered_merged"] = c.registered_merged;
+  j["registered_final"] = c.registered_final;
+  j["rescue_ran"] = c.rescue_ran;
+  j["rescue_pairs"] = c.rescue_pairs;
+  j["rescue_verified"] = c.rescue_verified;
+  json of = json::object();
+  for (const auto& [id, m] : c.mapper_model_of) of[std::to_string(id)] = m;
+  j["mapper_model_of"] = of;
+  j["models"] = json::array();
+  for (const auto& p : c.placements) {
+    j["models"].push_back({{"model", p.model},
+                           {"images", p.num_images},
+                           {"gps_images", p.num_gps},
+                           {"placed", p.placed},
+                           {"gps_rms_m", p.gps_rms_m},
+                           {"reason", p.reason}});
+  }
+  return j;
+}
+
+CompletionResult CompletionFromJson(const json& j) {
+  CompletionResult c;
+  c.model_dir = j.at("model");
+  c.merged = j.at("merged");
+  c.registered_mapper = j.at("registered_mapper");
+  c.registered_merged = j.at("registered_merged");
+  c.registered_final = j.at("registered_final");
+  c.rescue_ran = j.at("rescue_ran");
+  c.rescue_pairs = j.at("rescue_pairs");
+  c.rescue_verified = j.at("rescue_verified");
+  for (const auto& [id, m] : j.at("mapper_model_of").items()) {
+    c.mapper_model_of[static_cast<uint32_t>(std::stoul(id))] = m.get<int>();
+  }
+  for (const auto& m : j.at("models")) {
+    ModelPlacement p;
+    p.model = m.at("model");
+    p.num_images = m.at("images");
+    p.num_gps = m.at("gps_images");
+    p.placed = m.at("placed");
+    p.gps_rms_m = m.at("gps_rms_m");
+    p.reason = m.at("reason");
+    c.placements.push_back(p);
+  }
+  return c;
 }
 
 }  // namespace
@@ -629,20 +703,9 @@ Expected<BuildReport> BuildMap(const BuildOptions& options) {
     } else {
       const double t0 = Now();
       const int n = static_cast<int>(used.size());
-      std::vector<features::ImageFeatures> feats(static_cast<size_t>(n));
-      {
-        std::vector<Status> errs(static_cast<size_t>(n));
-        ParallelFor(n, options.num_threads, [&](int u) {
-          auto f = ReadFeatureFile(
-              FeatureFilePath(work, static_cast<size_t>(used[static_cast<size_t>(u)])));
-          if (f.ok()) {
-            feats[static_cast<size_t>(u)] = std::move(f).value();
-          } else {
-            errs[static_cast<size_t>(u)] = f.status();
-          }
-        });
-        for (const auto& e : errs) HELIMAP_RETURN_IF_ERROR(e);
-      }
+      HELIMAP_ASSIGN_OR_RETURN(MatchingImages mimages,
+                               LoadMatchingImages(work, input, used, options.num_threads));
+      const auto& feats = mimages.features;
       PairSelectionInput psi;
       psi.num_images = n;
       psi.is_video = input.is_video;
@@ -674,88 +737,12 @@ Expected<BuildReport> BuildMap(const BuildOptions& options) {
       report.pair_strategy = PairStrategyName(pairs.strategy_used);
       report.num_pairs = static_cast<long long>(pairs.pairs.size());
       HLOG(INFO) << "matching: " << pairs.pairs.size() << " pairs (" << report.pair_strategy << ")";
-      // One index per image, built once and shared by all its pairs.
-      std::vector<std::optional<features::Matcher>> matchers(static_cast<size_t>(n));
-      {
-        std::vector<Status> errs(static_cast<size_t>(n));
-        ParallelFor(n, options.num_threads, [&](int u) {
-          const auto& f = feats[static_cast<size_t>(u)];
-          auto m = features::Matcher::Build(f.descriptors, f.info.type, mo);
-          if (m.ok()) {
-            matchers[static_cast<size_t>(u)] = std::move(m).value();
-          } else {
-            errs[static_cast<size_t>(u)] = m.status();
-          }
-        });
-        for (const auto& e : errs) HELIMAP_RETURN_IF_ERROR(e);
-      }
-      std::vector<std::vector<cv::Point2f>> pts(static_cast<size_t>(n));
-      std::vector<cv::Mat> kmats(static_cast<size_t>(n));
-      for (int u = 0; u < n; ++u) {
-        for (const auto& kp : feats[static_cast<size_t>(u)].keypoints) {
-          pts[static_cast<size_t>(u)].push_back(kp.pt + cv::Point2f(0.5f, 0.5f));
-        }
-        kmats[static_cast<size_t>(u)] = CalibrationMatrix(input.cameras[static_cast<size_t>(
-            input.images[static_cast<size_t>(used[static_cast<size_t>(u)])].camera)]);
-      }
-      std::vector<VerifiedPair> verified(pairs.pairs.size());
-      std::vector<std::vector<std::pair<int, int>>> raw(pairs.pairs.size());
-      Progress progress("matching: pairs", static_cast<long long>(pairs.pairs.size()));
-      ParallelFor(static_cast<int>(pairs.pairs.size()), options.num_threads, [&](int p) {
-        const auto [a, b] = pairs.pairs[static_cast<size_t>(p)];
-        auto ab =
-            matchers[static_cast<size_t>(b)]->Match(feats[static_cast<size_t>(a)].descriptors);
-        std::vector<std::pair<int, int>> m;
-        if (ab.ok()) {
-          if (options.mutual_matches) {
-            auto ba =
-                matchers[static_cast<size_t>(a)]->Match(feats[static_cast<size_t>(b)].descriptors);
-            if (ba.ok()) {
-              std::vector<int> back(feats[static_cast<size_t>(b)].keypoints.size(), -1);
-              for (const auto& d : *ba) back[static_cast<size_t>(d.queryIdx)] = d.trainIdx;
-              for (const auto& d : *ab) {
-                if (back[static_cast<size_t>(d.trainIdx)] == d.queryIdx) {
-                  m.push_back({d.queryIdx, d.trainIdx});
-                }
-              }
-            }
-          } else {
-            for (const auto& d : *ab) m.push_back({d.queryIdx, d.trainIdx});
-          }
-        }
-        verified[static_cast<size_t>(p)] =
-            VerifyPair(pts[static_cast<size_t>(a)], pts[static_cast<size_t>(b)], m,
-                       kmats[static_cast<size_t>(a)], kmats[static_cast<size_t>(b)], vo);
-        raw[static_cast<size_t>(p)] = std::move(m);
-        progress.Increment();
-      });
+      HELIMAP_ASSIGN_OR_RETURN(std::vector<MatchedPair> matched,
+                               MatchAndVerify(mimages, pairs.pairs, MatchingOptionsOf(options)));
       HELIMAP_ASSIGN_OR_RETURN(colmap::Database db, colmap::Database::Open(db_path));
-      HELIMAP_RETURN_IF_ERROR(db.BeginTransaction());
       HELIMAP_RETURN_IF_ERROR(db.ClearMatches());
       HELIMAP_RETURN_IF_ERROR(db.ClearTwoViewGeometries());
-      long long num_verified = 0;
-      for (size_t p = 0; p < pairs.pairs.size(); ++p) {
-        const uint32_t id1 = static_cast<uint32_t>(pairs.pairs[p].first + 1);
-        const uint32_t id2 = static_cast<uint32_t>(pairs.pairs[p].second + 1);
-        std::vector<colmap::FeatureMatch> fm;
-        for (const auto& [i, k] : raw[p]) {
-          fm.push_back({static_cast<uint32_t>(i), static_cast<uint32_t>(k)});
-        }
-        HELIMAP_RETURN_IF_ERROR(db.WriteMatches(id1, id2, fm));
-        const VerifiedPair& v = verified[p];
-        if (v.config == VerifiedConfig::kDegenerate) continue;
-        colmap::TwoViewGeometry g;
-        g.config = static_cast<colmap::TwoViewConfig>(static_cast<int>(v.config));
-        for (const auto& [i, k] : v.inliers) {
-          g.inlier_matches.push_back({static_cast<uint32_t>(i), static_cast<uint32_t>(k)});
-        }
-        g.F = v.F;
-        g.E = v.E;
-        g.H = v.H;
-        HELIMAP_RETURN_IF_ERROR(db.WriteTwoViewGeometry(id1, id2, g));
-        ++num_verified;
-      }
-      HELIMAP_RETURN_IF_ERROR(db.CommitTransaction());
+      HELIMAP_ASSIGN_OR_RETURN(const long long num_verified, WriteMatchedPairs(&db, matched));
       report.num_verified_pairs = num_verified;
       HLOG(INFO) << "matching: " << num_verified << " of " << pairs.pairs.size()
                  << " pairs verified";
@@ -788,14 +775,15 @@ Expected<BuildReport> BuildMap(const BuildOptions& options) {
   for (const auto& a : mapper.extra_args) mapper_key << "|" << a;
   const std::string h_mapper = HexHash(mapper_key.str());
   const std::string sparse = work + "/sparse";
-  std::string model_dir;
+  std::vector<MapperModel> models;
   {
     json j;
-    if (st.Done("mapper", h_mapper, &j) && PathExists(j.value("model", ""))) {
-      model_dir = j.at("model");
-      report.num_models = j.at("num_models");
-      report.other_model_sizes = j.at("other_model_sizes").get<std::vector<long long>>();
-      HLOG(INFO) << "mapper: resumed (" << model_dir << ")";
+    if (st.Done("mapper", h_mapper, &j) && j.contains("models") &&
+        PathExists(j.at("models").at(0).at("path").get<std::string>())) {
+      for (const auto& m : j.at("models")) {
+        models.push_back({m.at("path"), m.at("index"), m.at("num_images")});
+      }
+      HLOG(INFO) << "mapper: resumed (" << models.size() << " models)";
     } else {
       const double t0 = Now();
       const std::string tmp = sparse + ".tmp";
@@ -810,27 +798,69 @@ Expected<BuildReport> BuildMap(const BuildOptions& options) {
       fs::rename(tmp, sparse, ec);
       if (ec)
         return Status::IoError(sparse + ": cannot rename mapper output (" + ec.message() + ")");
-      report.num_models = static_cast<int>(mr.models.size());
-      for (size_t m = 1; m < mr.models.size(); ++m) {
-        report.other_model_sizes.push_back(mr.models[m].num_images);
+      json list = json::array();
+      for (const auto& m : mr.models) {
+        models.push_back({sparse + "/" + std::to_string(m.index), m.index, m.num_images});
+        list.push_back(
+            {{"path", models.back().path}, {"index", m.index}, {"num_images", m.num_images}});
       }
-      model_dir = sparse + "/" + std::to_string(mr.models[0].index);
       if (mr.models.size() > 1) {
-        HLOG(WARNING) << "mapper returned " << mr.models.size() << " models; keeping model "
-                      << mr.models[0].index << " (" << mr.models[0].num_images
-                      << " images), others have " << json(report.other_model_sizes).dump()
-                      << " images";
+        HLOG(WARNING) << "mapper returned " << mr.models.size() << " models " << list.dump()
+                      << "; merging and rescuing next";
       }
-      HELIMAP_RETURN_IF_ERROR(st.Complete("mapper", h_mapper, Now() - t0,
-                                          {{"model", model_dir},
-                                           {"num_models", report.num_models},
-                                           {"other_model_sizes", report.other_model_sizes}}));
+      HELIMAP_RETURN_IF_ERROR(st.Complete("mapper", h_mapper, Now() - t0, {{"models", list}}));
+    }
+  }
+  report.num_models = static_cast<int>(models.size());
+  for (const auto& m : models) report.model_sizes.push_back(m.num_images);
+
+  // ---------------------------------------------------------------- complete (merge + rescue)
+  const auto& co = options.completion;
+  std::ostringstream complete_key;
+  complete_key << h_mapper << "|complete|" << co.merge << "|" << co.rescue << "|"
+               << co.rescue_neighbors << "|" << co.rescue_exhaustive_max_images << "|"
+               << co.rescue_abs_pose_min_num_inliers << "|" << co.rescue_min_num_inliers << "|"
+               << (enu ? enu->origin().lat_deg : 0) << "," << (enu ? enu->origin().lon_deg : 0)
+               << "|" << options.georef.inlier_threshold_m << "|" << options.georef.huber_scale_m
+               << "|" << options.georef.vertical_weight << "|" << options.min_gps_images;
+  const std::string h_complete = HexHash(complete_key.str());
+  std::string model_dir;
+  {
+    json j;
+    if (st.Done("complete", h_complete, &j) && PathExists(j.value("model", ""))) {
+      model_dir = j.at("model");
+      report.completion = CompletionFromJson(j);
+      HLOG(INFO) << "complete: resumed (" << model_dir << ")";
+    } else {
+      const double t0 = Now();
+      CompletionInput ci;
+      ci.database_path = db_path;
+      ci.image_root = input.image_root;
+      ci.work_dir = work;
+      ci.models = models;
+      ci.num_images = static_cast<int>(used.size());
+      ci.gps_enu = [&](uint32_t id) -> std::optional<Eigen::Vector3d> {
+        if (id < 1 || id > used.size()) return std::nullopt;
+        return gps_enu(used[id - 1]);
+      };
+      ci.load_images = [&]() -> Expected<MatchingImages> {
+        return LoadMatchingImages(work, input, used, options.num_threads);
+      };
+      ci.matching = MatchingOptionsOf(options);
+      ci.mapper = mapper;
+      ci.georef = options.georef;
+      ci.min_gps_images = options.min_gps_images;
+      HELIMAP_ASSIGN_OR_RETURN(report.completion, CompleteModels(ci, co));
+      model_dir = report.completion.model_dir;
+      json cj = CompletionToJson(report.completion);
+      cj["model"] = model_dir;
+      HELIMAP_RETURN_IF_ERROR(st.Complete("complete", h_complete, Now() - t0, cj));
     }
   }
 
   // ---------------------------------------------------------------- georef
   std::ostringstream geo_key;
-  geo_key << h_mapper << "|georef|" << options.ellipsoid.a_m << "|" << options.ellipsoid.f << "|"
+  geo_key << h_complete << "|georef|" << options.ellipsoid.a_m << "|" << options.ellipsoid.f << "|"
           << (enu ? enu->origin().lat_deg : 0) << "," << (enu ? enu->origin().lon_deg : 0) << ","
           << (enu ? enu->origin().alt_m : 0) << "|" << options.georef.inlier_threshold_m << "|"
           << options.georef.huber_scale_m << "|" << options.georef.vertical_weight << "|"
@@ -1079,21 +1109,46 @@ Expected<BuildReport> BuildMap(const BuildOptions& options) {
   report.mean_track_length =
       rec.points3d.empty() ? 0.0 : sum_track / static_cast<double>(rec.points3d.size());
   featuredb::MakeSingleTile(&pkg);
+  // Below --min-registered the map is not the survey: it is written beside the requested name,
+  // for inspection, so that nothing downstream picks it up as the map.
+  const double needed = options.min_registered * report.num_input_images;
+  report.complete = report.num_registered >= needed - 1e-9;
+  report.package_path = options.out_package;
+  if (!report.complete) {
+    char buf[256];
+    std::snprintf(buf, sizeof(buf),
+                  "only %d of %d offered images are in the map (%.0f %%; --min-registered %.2f "
+                  "needs %.0f)",
+                  report.num_registered, report.num_input_images,
+                  100.0 * report.num_registered / std::max(1, report.num_input_images),
+                  options.min_registered, std::ceil(needed - 1e-9));
+    report.failure = buf;
+    report.package_path = IncompletePackagePath(options.out_package);
+  }
   {
-    const std::string pkg_dir = ParentDir(fs::absolute(options.out_package).string());
+    const std::string pkg_dir = ParentDir(fs::absolute(report.package_path).string());
     if (!pkg_dir.empty()) HELIMAP_RETURN_IF_ERROR(CreateDirectories(pkg_dir));
-    auto written = featuredb::WritePackage(pkg, options.out_package);
-    if (!written.ok()) return written.status().WithContext("writing " + options.out_package);
-    HLOG(INFO) << "package: " << options.out_package << " (" << written->file_size << " bytes, "
+    auto written = featuredb::WritePackage(pkg, report.package_path);
+    if (!written.ok()) return written.status().WithContext("writing " + report.package_path);
+    HLOG(INFO) << "package: " << report.package_path << " (" << written->file_size << " bytes, "
                << pkg.images.size() << " images, " << pkg.landmarks.size() << " landmarks)";
   }
-  report.package_path = options.out_package;
   report.timings.push_back({"package", Now() - t_pkg, false});
 
   // Report.
   const double t_rep = Now();
   const json residuals = georef_json.value("residuals_m", json::object());
   std::vector<Eigen::Vector3d> cam_centres, gps_positions;
+  std::map<uint32_t, std::string> why_not;
+  {
+    std::set<uint32_t> registered;
+    for (const auto& [id, im] : rec.images) registered.insert(id);
+    HELIMAP_ASSIGN_OR_RETURN(colmap::Database db, colmap::Database::Open(db_path));
+    HELIMAP_ASSIGN_OR_RETURN(
+        why_not,
+        ExplainUnregistered(db, static_cast<int>(used.size()), registered,
+                            report.completion.mapper_model_of, report.completion.placements));
+  }
   for (size_t u = 0; u < used.size(); ++u) {
     const uint32_t id = static_cast<uint32_t>(u + 1);
     const auto& item = input.images[static_cast<size_t>(used[u])];
@@ -1101,6 +1156,11 @@ Expected<BuildReport> BuildMap(const BuildOptions& options) {
     io.name = item.name;
     io.num_features = num_features[static_cast<size_t>(used[u])];
     io.has_gps = item.gps.has_value();
+    if (auto m = report.completion.mapper_model_of.find(id);
+        m != report.completion.mapper_model_of.end()) {
+      io.mapper_model = m->second;
+    }
+    if (auto w = why_not.find(id); w != why_not.end()) io.reason = w->second;
     auto it = rec.images.find(id);
     if (it != rec.images.end()) {
       io.registered = true;
@@ -1142,8 +1202,20 @@ Expected<BuildReport> BuildMap(const BuildOptions& options) {
   r["skipped"] = json::array();
   for (const auto& s : report.skipped)
     r["skipped"].push_back({{"name", s.name}, {"reason", s.reason}});
+  r["complete"] = report.complete;
+  if (!report.complete) r["failure"] = report.failure;
+  r["min_registered"] = options.min_registered;
   r["models"] = report.num_models;
-  r["other_model_sizes"] = report.other_model_sizes;
+  r["model_sizes"] = report.model_sizes;
+  r["completion"] = CompletionToJson(report.completion);
+  r["completion"].erase("mapper_model_of");
+  r["not_in_map"] = json::array();
+  for (const auto& io : report.images) {
+    if (!io.registered) r["not_in_map"].push_back({{"name", io.name}, {"reason", io.reason}});
+  }
+  for (const auto& sk : report.skipped) {
+    r["not_in_map"].push_back({{"name", sk.name}, {"reason", "skipped: " + sk.reason}});
+  }
   r["landmarks"] = report.num_landmarks;
   r["mean_reprojection_error_px"] = report.mean_reprojection_error_px;
   r["mean_track_length"] = report.mean_track_length;
@@ -1165,6 +1237,8 @@ Expected<BuildReport> BuildMap(const BuildOptions& options) {
                            {"features", io.num_features},
                            {"observations", io.num_observations},
                            {"has_gps", io.has_gps},
+                           {"mapper_model", io.mapper_model},
+                           {"reason", io.reason},
                            {"gps_residual_m", io.gps_residual_m}});
   }
   double total = 0;

@@ -31,6 +31,7 @@
 #include "mapbuilder/geo_registration.h"
 #include "mapbuilder/geometric_verification.h"
 #include "mapbuilder/image_input.h"
+#include "mapbuilder/model_completion.h"
 #include "mapbuilder/pair_selection.h"
 #include "mapbuilder/video_input.h"
 
@@ -75,6 +76,10 @@ struct BuildOptions {
 
   // --- SfM ---
   MapperOptions mapper;
+  CompletionOptions completion;  // Merge of several models and rescue of left-out images.
+  // Fewer registered images than this fraction of those offered fails the build (the package and
+  // report are still written, as <out>.incomplete.hmap, for inspection); 0 = never fail.
+  double min_registered = 0.9;
 
   // --- geo-registration ---
   geo::Ellipsoid ellipsoid;                 // Of the GPS tags.
@@ -107,6 +112,8 @@ struct ImageOutcome {
   int num_observations = 0;  // Keypoints that became landmark observations.
   bool has_gps = false;
   double gps_residual_m = -1.0;  // |aligned centre - GPS| when geo-registered, else -1.
+  int mapper_model = -1;         // Mapper model that held it (0 = largest), -1 = none.
+  std::string reason;            // Why it is not in the map ("" when registered).
 };
 
 // What BuildMap() did: the figures of the report.
@@ -115,8 +122,9 @@ struct BuildReport {
   int num_used_images = 0;   // Decoded and written to the database.
   std::vector<SkippedImage> skipped;
   int num_registered = 0;
-  int num_models = 0;                        // Models the mapper returned.
-  std::vector<long long> other_model_sizes;  // Registered images of the models not kept.
+  int num_models = 0;                  // Models the mapper returned.
+  std::vector<long long> model_sizes;  // Registered images of each mapper model, largest first.
+  CompletionResult completion;         // Merge and rescue passes.
   long long num_landmarks = 0;
   double mean_reprojection_error_px = 0.0;
   double mean_track_length = 0.0;
@@ -138,7 +146,15 @@ struct BuildReport {
   std::string report_json_path;
   std::string report_png_path;
   std::string work_dir;
+  // False when fewer than min_registered of the offered images are in the map: the package was
+  // written as <out>.incomplete.hmap (package_path) and `failure` says why.
+  bool complete = true;
+  std::string failure;
 };
+
+// Where a build below BuildOptions::min_registered writes its package: "dir/map.hmap" ->
+// "dir/map.incomplete.hmap".
+std::string IncompletePackagePath(const std::string& out_package);
 
 // Runs (or resumes) the whole pipeline. Errors name the stage, the file and the problem: no
 // images, too few usable images, COLMAP missing or failing, no model.
