@@ -224,10 +224,13 @@ Expected<std::map<uint32_t, std::string>> ExplainUnregistered(
       best_raw[id] = std::max(best_raw[id], static_cast<int>(p.num_matches));
     }
   }
+  std::map<uint32_t, int> verified_with_map;  // Verified pairs with an image of the map.
   for (const auto& p : verified) {
     for (uint32_t id : {p.image_id1, p.image_id2}) {
       ++num_verified[id];
       best_verified[id] = std::max(best_verified[id], static_cast<int>(p.num_matches));
+      const uint32_t other = id == p.image_id1 ? p.image_id2 : p.image_id1;
+      if (registered.count(other)) ++verified_with_map[id];
     }
   }
   std::map<uint32_t, std::string> why;
@@ -246,6 +249,11 @@ Expected<std::map<uint32_t, std::string>> ExplainUnregistered(
       why[id] = "pairs but no verified geometry: " + std::to_string(num_matched[id]) +
                 " pairs matched, best " + std::to_string(best_raw[id]) +
                 " putative matches, none passed two-view verification";
+    } else if (verified_with_map[id] == 0) {
+      why[id] = "verified only with images outside the map: " + std::to_string(num_verified[id]) +
+                " verified pairs (best " + std::to_string(best_verified[id]) +
+                " inliers), none with a registered image (a separate cluster, too small for a "
+                "model of its own)";
     } else {
       why[id] = "verified but not registered: " + std::to_string(num_verified[id]) +
                 " verified pairs (best " + std::to_string(best_verified[id]) +

@@ -140,7 +140,7 @@ TEST(ModelCompletion, EveryImageLeftOutHasItsReason) {
   cam.params = {100, 50, 50};
   auto cid = db->AddCamera(cam, false);
   ASSERT_TRUE(cid.ok());
-  for (uint32_t id = 1; id <= 6; ++id) {
+  for (uint32_t id = 1; id <= 8; ++id) {
     colmap::DatabaseImage im;
     im.image_id = id;
     im.name = "i" + std::to_string(id);
@@ -152,12 +152,14 @@ TEST(ModelCompletion, EveryImageLeftOutHasItsReason) {
   ASSERT_TRUE(db->WriteMatches(1, 2, m).ok());
   ASSERT_TRUE(db->WriteMatches(1, 3, m).ok());  // Image 3: matched, never verified.
   ASSERT_TRUE(db->WriteMatches(2, 4, m).ok());  // Image 4: verified, not registered.
+  ASSERT_TRUE(db->WriteMatches(5, 6, m).ok());  // Images 5, 6: verified only with each other.
   colmap::TwoViewGeometry g;
   g.config = colmap::TwoViewConfig::kCalibrated;
   g.inlier_matches.assign(m.begin(), m.begin() + 25);
   ASSERT_TRUE(db->WriteTwoViewGeometry(1, 2, g).ok());
   ASSERT_TRUE(db->WriteTwoViewGeometry(2, 4, g).ok());
-  // Image 5: no pairs. Image 6: in mapper model 1, which could not be placed.
+  ASSERT_TRUE(db->WriteTwoViewGeometry(5, 6, g).ok());
+  // Image 7: no pairs. Image 8: in mapper model 1, which could not be placed.
   ModelPlacement p0, p1;
   p0.model = 0;
   p0.num_images = 2;
@@ -165,15 +167,18 @@ TEST(ModelCompletion, EveryImageLeftOutHasItsReason) {
   p1.model = 1;
   p1.num_images = 1;
   p1.reason = "not placed: 0 of 1 images with GPS (need 3)";
-  auto why = ExplainUnregistered(*db, 6, {1, 2}, {{1, 0}, {2, 0}, {6, 1}}, {p0, p1});
+  auto why = ExplainUnregistered(*db, 8, {1, 2}, {{1, 0}, {2, 0}, {8, 1}}, {p0, p1});
   ASSERT_TRUE(why.ok()) << why.status().message();
-  ASSERT_EQ(why->size(), 4u);
+  ASSERT_EQ(why->size(), 6u);
   EXPECT_NE(why->at(3).find("pairs but no verified geometry"), std::string::npos) << why->at(3);
   EXPECT_NE(why->at(4).find("verified but not registered"), std::string::npos) << why->at(4);
   EXPECT_NE(why->at(4).find("25 inliers"), std::string::npos) << why->at(4);
-  EXPECT_NE(why->at(5).find("no pairs"), std::string::npos) << why->at(5);
-  EXPECT_NE(why->at(6).find("mapper model 1"), std::string::npos) << why->at(6);
-  EXPECT_NE(why->at(6).find("0 of 1 images with GPS"), std::string::npos) << why->at(6);
+  EXPECT_NE(why->at(5).find("verified only with images outside the map"), std::string::npos)
+      << why->at(5);
+  EXPECT_NE(why->at(6).find("verified only with images outside the map"), std::string::npos);
+  EXPECT_NE(why->at(7).find("no pairs"), std::string::npos) << why->at(7);
+  EXPECT_NE(why->at(8).find("mapper model 1"), std::string::npos) << why->at(8);
+  EXPECT_NE(why->at(8).find("0 of 1 images with GPS"), std::string::npos) << why->at(8);
 }
 
 TEST(ModelCompletion, DefaultsPassCheckAndNonsenseIsNamed) {

@@ -3,6 +3,7 @@
 #include "mapbuilder/pipeline.h"
 
 #include <gtest/gtest.h>
+#include <sys/wait.h>
 
 #include <cmath>
 #include <filesystem>
@@ -274,6 +275,64 @@ TEST(Pipeline, ClimbingSurveyKeepsTrueHeightsDespiteDriftingGpsAltitude) {
   // Heights 4..6 m recovered to 2.5 % (the GPS would say 4..12 m).
   EXPECT_LT(worst_height, 0.1) << "camera heights above the ground differ from the truth";
   EXPECT_LT(std::sqrt(sum_h2 / 18.0), 0.05) << "horizontal camera centres vs truth";
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace helimap::mapbuilder
+
+namespace helimap::mapbuilder {
+namespace {
+
+// Two photographs of other ground (a texture the survey never saw) join the synthetic survey: the
+// map cannot hold them. The build must name both with their reason, and --min-registered decides
+// visibly: 1.0 fails (exit 3) and writes only <out>.incomplete.hmap; 0.8 accepts the same map.
+TEST(Pipeline, ImagesLeftOutAreNamedAndMinRegisteredFailsTheBuild) {
+  if (std::system("colmap help > /dev/null 2>&1") != 0) GTEST_SKIP() << "colmap not installed";
+  const char* bin = std::getenv("HELIMAP_BIN_DIR");
+  ASSERT_NE(bin, nullptr) << "HELIMAP_BIN_DIR is not set (run through ctest)";
+  const std::string dir = TempDir("leftout");
+  RenderSurvey(dir);
+  std::mt19937 rng(5);
+  for (const char* name : {"900000.png", "900001.png"}) {
+    cv::Mat other(480, 640, CV_8UC3);
+    cv::randu(other, 0, 255);
+    cv::GaussianBlur(other, other, cv::Size(0, 0), 1.5);
+    cv::imwrite(dir + "/images/" + name, other);
+  }
+  const std::string cmd = std::string(bin) + "/mapbuilder build --images " + dir +
+                          "/images --out " + dir + "/map.hmap --flying-height 5 " +
+                          "--max-features 2500 --min-registered ";
+  const int strict =
+      std::system((cmd + "1.0 > " + dir + "/out1.txt 2> " + dir + "/err1.txt").c_str());
+  ASSERT_TRUE(WIFEXITED(strict));
+  EXPECT_EQ(WEXITSTATUS(strict), 3);
+  auto err = ReadFileToString(dir + "/err1.txt");
+  ASSERT_TRUE(err.ok());
+  EXPECT_NE(err->find("only 18 of 20 offered images are in the map"), std::string::npos) << *err;
+  EXPECT_TRUE(fs::exists(dir + "/map.incomplete.hmap"));
+  EXPECT_FALSE(fs::exists(dir + "/map.hmap"));
+  auto summary = ReadFileToString(dir + "/out1.txt");
+  ASSERT_TRUE(summary.ok());
+  EXPECT_NE(summary->find("not in the map: 2 of 20 offered images"), std::string::npos) << *summary;
+  // The report names each image left out and why.
+  auto text = ReadFileToString(dir + "/map.hmap.work/report.json");
+  ASSERT_TRUE(text.ok());
+  const auto report = nlohmann::json::parse(*text);
+  EXPECT_FALSE(report.at("complete").get<bool>());
+  ASSERT_EQ(report.at("not_in_map").size(), 2u);
+  for (const auto& e : report.at("not_in_map")) {
+    const std::string name = e.at("name"), reason = e.at("reason");
+    EXPECT_EQ(name.substr(0, 3), "900");
+    EXPECT_TRUE(reason.find("no verified geometry") != std::string::npos ||
+                reason.find("no pairs") != std::string::npos)
+        << name << ": " << reason;
+  }
+  // The same map is accepted at 0.8, resumed (no stage before the package runs again).
+  const int lenient = std::system((cmd + "0.8 > " + dir + "/out2.txt 2>&1").c_str());
+  ASSERT_TRUE(WIFEXITED(lenient));
+  EXPECT_EQ(WEXITSTATUS(lenient), 0);
+  EXPECT_TRUE(fs::exists(dir + "/map.hmap"));
   fs::remove_all(dir);
 }
 
