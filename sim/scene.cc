@@ -368,79 +368,29 @@ Expected<Scene> BuildScene(const SceneOptions& options) {
   return scene;
 }
 
-Expected<SceneSummary> WriteScene(const SceneOptions& options, const std::string& dir) {
-  const double t_start = NowS();
-  HELIMAP_ASSIGN_OR_RETURN(Scene scene, BuildScene(options));
-  const Terrain& terrain = *scene.terrain;
-  for (const char* sub : {"", "/aerial/images", "/rover/images", "/orbital", "/truth"}) {
-    HELIMAP_RETURN_IF_ERROR(CreateDirectories(dir + sub));
-  }
-  Writer out(dir);
-  SceneSummary summary;
-  summary.dir = dir;
-  summary.rocks = static_cast<int>(terrain.rocks().size());
-  summary.craters = static_cast<int>(terrain.craters().size());
-  const SceneOptions& o = options;
-  const double w = terrain.width_m(), h = terrain.height_m();
+namespace {
 
-  // --- Aerial survey: stills, poses, GPS, video. ---
-  HELIMAP_RETURN_IF_ERROR(out.Text("aerial/cameras.json", o.aerial_camera.ToJson()));
-  {
-    std::string poses = "name,time_s,qw,qx,qy,qz,tx,ty,tz\n";
-    std::string gps = "name,time_s,lat_deg,lon_deg,alt_m\n";
-    Rng gps_rng(o.seed, 0x6E5);
-    for (const TimedPose& tp : scene.survey.stills) {
-      poses += PoseRow(tp.name, tp.time_s, tp.cam_from_world);
-      if (o.geo_tag) gps += GeoRow(tp.name, tp.time_s, o, tp.cam_from_world.Centre(), &gps_rng);
-    }
-    HELIMAP_RETURN_IF_ERROR(out.Text("aerial/poses.csv", poses));
-    if (o.geo_tag) HELIMAP_RETURN_IF_ERROR(out.Text("aerial/gps.csv", gps));
-  }
-  if (o.write_aerial) {
-    Progress progress("rendering aerial stills",
-                      static_cast<long long>(scene.survey.stills.size()));
-    const double t0 = NowS();
-    for (const TimedPose& tp : scene.survey.stills) {
-      const RenderResult r =
-          RenderPerspective(terrain, *scene.aerial_shadow, o.aerial_camera, tp.cam_from_world,
-                            o.render, Hash3(o.seed, 0xAE, tp.index));
-      HELIMAP_RETURN_IF_ERROR(out.Image("aerial/images/" + tp.name, r.image));
-      progress.Increment();
-    }
-    summary.aerial_images = static_cast<int>(scene.survey.stills.size());
-    if (summary.aerial_images > 0)
-      summary.seconds_per_aerial_image = (NowS() - t0) / summary.aerial_images;
-  }
-  if (!scene.survey.video.empty()) {
-    const CameraModel vcam = o.aerial_camera.Scaled(o.video_scale);
-    std::string vposes = "frame,time_s,qw,qx,qy,qz,tx,ty,tz\n";
-    std::string telemetry = "frame,time_s,lat_deg,lon_deg,alt_m\n";
-    Rng tel_rng(o.seed, 0x7E1);
-    for (const TimedPose& tp : scene.survey.video) {
-      vposes += PoseRow(std::to_string(tp.index), tp.time_s, tp.cam_from_world);
-      if (o.geo_tag) {
-        telemetry +=
-            GeoRow(std::to_string(tp.index), tp.time_s, o, tp.cam_from_world.Centre(), &tel_rng);
-      }
-    }
-    HELIMAP_RETURN_IF_ERROR(out.Text("aerial/video_poses.csv", vposes));
-    if (o.geo_tag) HELIMAP_RETURN_IF_ERROR(out.Text("aerial/video_telemetry.csv", telemetry));
-    HELIMAP_RETURN_IF_ERROR(out.Text("aerial/video_cameras.json", vcam.ToJson()));
-    // Encode to a temporary name and rename, so that a crash never leaves half a video.
+// The survey video's encoder: ffmpeg's libx264 through a pipe when ffmpeg is there, else OpenCV's
+// writer. Frames go to a temporary file that Finish() renames into place, so that a crash never
+// leaves half a video.
+class VideoSink {
+ public:
+  // Opens an encoder for `vcam`-sized frames; *opened is false (and a warning logged) when no
+  // encoder at all could be opened, in which case the scene has no video.
+  Status Open(const SceneOptions& o, const CameraModel& vcam, const std::string& dir,
+              bool* opened) {
     const double fps = o.survey.video_fps;
-    std::string final_path = dir + "/aerial/video.mp4";
-    std::string tmp_path = dir + "/aerial/.video.tmp-" + std::to_string(getpid()) + ".mp4";
+    final_path_ = dir + "/aerial/video.mp4";
+    tmp_path_ = dir + "/aerial/.video.tmp-" + std::to_string(getpid()) + ".mp4";
     // H.264 keeps the fine ground texture that MPEG-4 part 2 at OpenCV's default bit rate smears
     // (docs/mapbuilder.md). First choice: ffmpeg's libx264 at video_crf (one encoder thread, so
     // that the bytes do not depend on the machine's core count); without ffmpeg, OpenCV's writer:
     // H.264 at its fixed CRF 23, then MPEG-4 part 2, then Motion JPEG in an AVI.
     // libx264 needs even frame sizes (4:2:0 chroma); OpenCV's writer takes odd ones too.
     const bool even = vcam.width % 2 == 0 && vcam.height % 2 == 0;
-    const std::string ffmpeg = even ? FindExecutable(o.video_ffmpeg) : "";
-    FfmpegPipe pipe;
-    cv::VideoWriter writer;
-    std::string codec, encoder_options;
-    if (!ffmpeg.empty()) {
+    ffmpeg_ = even ? FindExecutable(o.video_ffmpeg) : "";
+    *opened = true;
+    if (!ffmpeg_.empty()) {
       const std::string x264 =
           "-preset medium -crf " + std::to_string(o.video_crf) + " -threads 1 -pix_fmt yuv420p";
       const std::string size = std::to_string(vcam.width) + "x" + std::to_string(vcam.height);
@@ -448,219 +398,317 @@ Expected<SceneSummary> WriteScene(const SceneOptions& options, const std::string
           Split("-hide_banner -loglevel error -nostdin -y -f rawvideo -pix_fmt bgr24 -s " + size +
                 " -framerate " + Num(fps) + " -i - -an -c:v libx264 " + x264 +
                 " -fflags +bitexact -f mp4");
-      args.push_back(tmp_path);  // Last and on its own: a path may contain spaces.
-      HELIMAP_RETURN_IF_ERROR(pipe.Open(ffmpeg, args, tmp_path, vcam.width, vcam.height));
-      codec = "h264";
-      encoder_options = "ffmpeg libx264 " + x264;
-    } else {
-      if (!o.video_ffmpeg.empty()) {
-        HLOG(WARNING) << (even ? o.video_ffmpeg + " not found"
-                               : std::string("odd video frame size"))
-                      << ": the video is encoded by OpenCV (H.264 at x264's CRF 23)";
-      }
-      codec = "h264";
-      encoder_options = "opencv avc1 (x264 crf 23)";
-      writer.open(tmp_path, cv::VideoWriter::fourcc('a', 'v', 'c', '1'), fps,
-                  cv::Size(vcam.width, vcam.height));
-      if (!writer.isOpened()) {
-        codec = "mpeg4";
-        encoder_options = "opencv mp4v";
-        writer.open(tmp_path, cv::VideoWriter::fourcc('m', 'p', '4', 'v'), fps,
-                    cv::Size(vcam.width, vcam.height));
-      }
-      if (!writer.isOpened()) {
-        codec = "mjpeg";
-        encoder_options = "opencv MJPG";
-        final_path = dir + "/aerial/video.avi";
-        tmp_path = dir + "/aerial/.video.tmp-" + std::to_string(getpid()) + ".avi";
-        writer.open(tmp_path, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), fps,
-                    cv::Size(vcam.width, vcam.height));
-      }
+      args.push_back(tmp_path_);  // Last and on its own: a path may contain spaces.
+      HELIMAP_RETURN_IF_ERROR(pipe_.Open(ffmpeg_, args, tmp_path_, vcam.width, vcam.height));
+      codec_ = "h264";
+      encoder_options_ = "ffmpeg libx264 " + x264;
+      return Status::Ok();
     }
-    if (ffmpeg.empty() && !writer.isOpened()) {
+    if (!o.video_ffmpeg.empty()) {
+      HLOG(WARNING) << (even ? o.video_ffmpeg + " not found" : std::string("odd video frame size"))
+                    << ": the video is encoded by OpenCV (H.264 at x264's CRF 23)";
+    }
+    const cv::Size size(vcam.width, vcam.height);
+    codec_ = "h264";
+    encoder_options_ = "opencv avc1 (x264 crf 23)";
+    writer_.open(tmp_path_, cv::VideoWriter::fourcc('a', 'v', 'c', '1'), fps, size);
+    if (!writer_.isOpened()) {
+      codec_ = "mpeg4";
+      encoder_options_ = "opencv mp4v";
+      writer_.open(tmp_path_, cv::VideoWriter::fourcc('m', 'p', '4', 'v'), fps, size);
+    }
+    if (!writer_.isOpened()) {
+      codec_ = "mjpeg";
+      encoder_options_ = "opencv MJPG";
+      final_path_ = dir + "/aerial/video.avi";
+      tmp_path_ = dir + "/aerial/.video.tmp-" + std::to_string(getpid()) + ".avi";
+      writer_.open(tmp_path_, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), fps, size);
+    }
+    if (!writer_.isOpened()) {
       HLOG(WARNING) << dir
                     << "/aerial: cannot open a video writer (ffmpeg, avc1, mp4v or MJPG); no "
                        "video written";
+      *opened = false;
+    }
+    return Status::Ok();
+  }
+
+  // Appends one frame; on an error the temporary file is removed.
+  Status Write(const cv::Mat& bgr) {
+    if (ffmpeg_.empty()) {
+      writer_.write(bgr);
+      return Status::Ok();
+    }
+    const Status st = pipe_.Write(bgr);
+    if (!st.ok()) {
+      (void)pipe_.Close();
+      std::remove(tmp_path_.c_str());
+    }
+    return st;
+  }
+
+  // Closes the encoder and renames the video into place.
+  Status Finish() {
+    if (!ffmpeg_.empty()) {
+      const Status st = pipe_.Close();
+      if (!st.ok()) {
+        std::remove(tmp_path_.c_str());
+        return st;
+      }
     } else {
-      Progress progress("rendering video frames",
-                        static_cast<long long>(scene.survey.video.size()));
-      for (const TimedPose& tp : scene.survey.video) {
-        const RenderResult r =
-            RenderPerspective(terrain, *scene.aerial_shadow, vcam, tp.cam_from_world, o.render,
-                              Hash3(o.seed, 0x71D, tp.index));
-        if (!ffmpeg.empty()) {
-          const Status st = pipe.Write(r.image);
-          if (!st.ok()) {
-            (void)pipe.Close();
-            std::remove(tmp_path.c_str());
-            return st;
-          }
-        } else {
-          writer.write(r.image);
-        }
-        progress.Increment();
-      }
-      if (!ffmpeg.empty()) {
-        const Status st = pipe.Close();
-        if (!st.ok()) {
-          std::remove(tmp_path.c_str());
-          return st;
-        }
-      } else {
-        writer.release();
-      }
-      if (std::rename(tmp_path.c_str(), final_path.c_str()) != 0) {
-        std::remove(tmp_path.c_str());
-        return Status::IoError(final_path + ": cannot rename the encoded video into place");
-      }
-      if (FILE* f = std::fopen(final_path.c_str(), "rb")) {
-        std::fseek(f, 0, SEEK_END);
-        summary.video_bytes = static_cast<uint64_t>(std::max(0L, std::ftell(f)));
-        out.AddBytes(summary.video_bytes);
-        std::fclose(f);
-      }
-      const double pixels = static_cast<double>(vcam.width) * vcam.height *
-                            static_cast<double>(scene.survey.video.size());
-      summary.video_bits_per_pixel = pixels > 0 ? 8.0 * summary.video_bytes / pixels : 0.0;
-      summary.video_frames = static_cast<int>(scene.survey.video.size());
-      summary.video_path = final_path;
-      summary.video_codec = codec;
-      summary.video_encoder_options = encoder_options;
+      writer_.release();
     }
+    if (std::rename(tmp_path_.c_str(), final_path_.c_str()) != 0) {
+      std::remove(tmp_path_.c_str());
+      return Status::IoError(final_path_ + ": cannot rename the encoded video into place");
+    }
+    return Status::Ok();
   }
 
-  // --- Rover traverse. ---
-  HELIMAP_RETURN_IF_ERROR(out.Text("rover/cameras.json", o.rover_camera.ToJson()));
-  {
-    nlohmann::json mount;
-    mount["height_m"] = o.rover.camera_height_m;
-    mount["pitch_down_deg"] = o.rover.pitch_down_deg;
-    HELIMAP_RETURN_IF_ERROR(out.Text("rover/mount.json", mount.dump(2) + "\n"));
-    std::string poses = "name,time_s,qw,qx,qy,qz,tx,ty,tz\n";
-    std::string path = "step,time_s,x_m,y_m,z_m,heading_rad,slip\n";
-    std::string odo = "step,time_s,dx_m,dy_m,dheading_rad\n";
-    for (const RoverStep& s : scene.traverse) {
-      poses += PoseRow(s.name, s.time_s, s.cam_from_world);
-      path += std::to_string(s.step) + "," + Fixed(s.time_s, 4) + "," + Num(s.x_m) + "," +
-              Num(s.y_m) + "," + Num(s.z_m) + "," + Num(s.heading_rad) + "," + Num(s.slip, 6) +
-              "\n";
-      odo += std::to_string(s.step) + "," + Fixed(s.time_s, 4) + "," + Num(s.odo_dx_m) + "," +
-             Num(s.odo_dy_m) + "," + Num(s.odo_dheading_rad) + "\n";
-    }
-    HELIMAP_RETURN_IF_ERROR(out.Text("rover/poses.csv", poses));
-    HELIMAP_RETURN_IF_ERROR(out.Text("rover/path.csv", path));
-    HELIMAP_RETURN_IF_ERROR(out.Text("rover/odometry.csv", odo));
-  }
-  if (o.write_rover_images) {
-    Progress progress("rendering rover frames", static_cast<long long>(scene.traverse.size()));
-    const double t0 = NowS();
-    for (const RoverStep& s : scene.traverse) {
-      const RenderResult r =
-          RenderPerspective(terrain, *scene.rover_shadow, o.rover_camera, s.cam_from_world,
-                            o.render, Hash3(o.seed, 0x20E, s.step));
-      HELIMAP_RETURN_IF_ERROR(out.Image("rover/images/" + s.name, r.image));
-      progress.Increment();
-    }
-    summary.rover_frames = static_cast<int>(scene.traverse.size());
-    if (summary.rover_frames > 0)
-      summary.seconds_per_rover_image = (NowS() - t0) / summary.rover_frames;
-  }
+  const std::string& final_path() const { return final_path_; }
+  const std::string& codec() const { return codec_; }
+  const std::string& encoder_options() const { return encoder_options_; }
 
-  // --- Ground truth: points, orthophoto, DEM; orbital image. ---
-  {
-    std::string pts = "id,kind,x_m,y_m,z_m\n";
-    int id = 0;
-    for (const Rock& r : terrain.rocks()) {
-      pts += std::to_string(id++) + ",rock_top," + Num(r.x_m) + "," + Num(r.y_m) + "," +
-             Num(r.top_z_m) + "\n";
-    }
-    for (const Crater& c : terrain.craters()) {
-      pts += std::to_string(id++) + ",crater_centre," + Num(c.x_m) + "," + Num(c.y_m) + "," +
-             Num(c.floor_z_m) + "\n";
-    }
-    for (const Marker& m : terrain.markers()) {
-      pts += std::to_string(id++) + ",marker," + Num(m.x_m) + "," + Num(m.y_m) + "," +
-             Num(terrain.HeightAt(m.x_m, m.y_m)) + "\n";
-    }
-    HELIMAP_RETURN_IF_ERROR(out.Text("truth/points.csv", pts));
+ private:
+  std::string ffmpeg_, final_path_, tmp_path_, codec_, encoder_options_;
+  FfmpegPipe pipe_;
+  cv::VideoWriter writer_;
+};
+
+// aerial/cameras.json, poses.csv and gps.csv.
+Status WriteAerialTrajectory(const Scene& scene, Writer* out) {
+  const SceneOptions& o = scene.options;
+  HELIMAP_RETURN_IF_ERROR(out->Text("aerial/cameras.json", o.aerial_camera.ToJson()));
+  std::string poses = "name,time_s,qw,qx,qy,qz,tx,ty,tz\n";
+  std::string gps = "name,time_s,lat_deg,lon_deg,alt_m\n";
+  Rng gps_rng(o.seed, 0x6E5);
+  for (const TimedPose& tp : scene.survey.stills) {
+    poses += PoseRow(tp.name, tp.time_s, tp.cam_from_world);
+    if (o.geo_tag) gps += GeoRow(tp.name, tp.time_s, o, tp.cam_from_world.Centre(), &gps_rng);
   }
-  if (o.write_truth_images) {
-    const int cols = static_cast<int>(std::lround(w / o.ortho_gsd_m));
-    const int rows = static_cast<int>(std::lround(h / o.ortho_gsd_m));
-    RenderOptions ro = o.render;
-    const cv::Mat ortho = RenderOrthophoto(terrain, *scene.aerial_shadow, 0.0, h, o.ortho_gsd_m,
-                                           cols, rows, ro, Hash3(o.seed, 0x0E7, 0));
-    HELIMAP_RETURN_IF_ERROR(out.Image("truth/orthophoto.png", ortho));
-    nlohmann::json oj;
-    oj["gsd_m"] = o.ortho_gsd_m;
-    oj["width"] = cols;
-    oj["height"] = rows;
-    oj["world_from_pixel"] = Georef(o.ortho_gsd_m, 0, 0, 0, -o.ortho_gsd_m, h);
-    HELIMAP_RETURN_IF_ERROR(out.Text("truth/orthophoto.json", oj.dump(2) + "\n"));
+  HELIMAP_RETURN_IF_ERROR(out->Text("aerial/poses.csv", poses));
+  if (o.geo_tag) HELIMAP_RETURN_IF_ERROR(out->Text("aerial/gps.csv", gps));
+  return Status::Ok();
+}
 
-    cv::Mat dem(terrain.ny(), terrain.nx(), CV_32F);
-    for (int r = 0; r < terrain.ny(); ++r) {
-      float* row = dem.ptr<float>(r);
-      for (int i = 0; i < terrain.nx(); ++i) row[i] = terrain.VertexHeight(i, terrain.ny() - 1 - r);
+// aerial/images/*.png.
+Status WriteAerialStills(const Scene& scene, Writer* out, SceneSummary* summary) {
+  Progress progress("rendering aerial stills", static_cast<long long>(scene.survey.stills.size()));
+  const double t0 = NowS();
+  for (const TimedPose& tp : scene.survey.stills) {
+    const RenderResult r = RenderSurveyFrame(scene, tp, AerialSequence::kStills);
+    HELIMAP_RETURN_IF_ERROR(out->Image("aerial/images/" + tp.name, r.image));
+    progress.Increment();
+  }
+  summary->aerial_images = static_cast<int>(scene.survey.stills.size());
+  if (summary->aerial_images > 0)
+    summary->seconds_per_aerial_image = (NowS() - t0) / summary->aerial_images;
+  return Status::Ok();
+}
+
+// aerial/video_poses.csv, video_telemetry.csv, video_cameras.json and the encoded video.
+Status WriteSurveyVideo(const Scene& scene, const std::string& dir, Writer* out,
+                        SceneSummary* summary) {
+  const SceneOptions& o = scene.options;
+  const CameraModel vcam = o.aerial_camera.Scaled(o.video_scale);
+  std::string vposes = "frame,time_s,qw,qx,qy,qz,tx,ty,tz\n";
+  std::string telemetry = "frame,time_s,lat_deg,lon_deg,alt_m\n";
+  Rng tel_rng(o.seed, 0x7E1);
+  for (const TimedPose& tp : scene.survey.video) {
+    vposes += PoseRow(std::to_string(tp.index), tp.time_s, tp.cam_from_world);
+    if (o.geo_tag) {
+      telemetry +=
+          GeoRow(std::to_string(tp.index), tp.time_s, o, tp.cam_from_world.Centre(), &tel_rng);
     }
-    HELIMAP_RETURN_IF_ERROR(out.Image("truth/dem.tiff", dem));
-    nlohmann::json dj;
-    const double cell = terrain.cell_m();
-    dj["cell_m"] = cell;
-    dj["width"] = terrain.nx();
-    dj["height"] = terrain.ny();
-    dj["units"] = "metres above world z = 0";
-    dj["world_from_pixel"] = Georef(cell, 0, -0.5 * cell, 0, -cell, (terrain.ny() - 0.5) * cell);
-    HELIMAP_RETURN_IF_ERROR(out.Text("truth/dem.json", dj.dump(2) + "\n"));
+  }
+  HELIMAP_RETURN_IF_ERROR(out->Text("aerial/video_poses.csv", vposes));
+  if (o.geo_tag) HELIMAP_RETURN_IF_ERROR(out->Text("aerial/video_telemetry.csv", telemetry));
+  HELIMAP_RETURN_IF_ERROR(out->Text("aerial/video_cameras.json", vcam.ToJson()));
+  VideoSink sink;
+  bool opened = false;
+  HELIMAP_RETURN_IF_ERROR(sink.Open(o, vcam, dir, &opened));
+  if (!opened) return Status::Ok();
+  Progress progress("rendering video frames", static_cast<long long>(scene.survey.video.size()));
+  for (const TimedPose& tp : scene.survey.video) {
+    HELIMAP_RETURN_IF_ERROR(sink.Write(RenderSurveyFrame(scene, tp, AerialSequence::kVideo).image));
+    progress.Increment();
+  }
+  HELIMAP_RETURN_IF_ERROR(sink.Finish());
+  const std::string& final_path = sink.final_path();
+  if (FILE* f = std::fopen(final_path.c_str(), "rb")) {
+    std::fseek(f, 0, SEEK_END);
+    summary->video_bytes = static_cast<uint64_t>(std::max(0L, std::ftell(f)));
+    out->AddBytes(summary->video_bytes);
+    std::fclose(f);
+  }
+  const double pixels = static_cast<double>(vcam.width) * vcam.height *
+                        static_cast<double>(scene.survey.video.size());
+  summary->video_bits_per_pixel = pixels > 0 ? 8.0 * summary->video_bytes / pixels : 0.0;
+  summary->video_frames = static_cast<int>(scene.survey.video.size());
+  summary->video_path = final_path;
+  summary->video_codec = sink.codec();
+  summary->video_encoder_options = sink.encoder_options();
+  return Status::Ok();
+}
 
-    // Orbital: a fine nadir render under the orbital sun, area-averaged to the coarse GSD, blurred
-    // by the PSF, with its own noise.
-    const ShadowMap orbital_shadow = ShadowMap::Compute(terrain, o.orbital_sun);
-    const double fine_gsd = std::max(o.ortho_gsd_m, o.orbital_gsd_m / 4.0);
-    const int ocols = std::max(1, static_cast<int>(std::lround(w / o.orbital_gsd_m)));
-    const int orows = std::max(1, static_cast<int>(std::lround(h / o.orbital_gsd_m)));
-    const int fcols = static_cast<int>(std::lround(ocols * o.orbital_gsd_m / fine_gsd));
-    const int frows = static_cast<int>(std::lround(orows * o.orbital_gsd_m / fine_gsd));
-    RenderOptions fine = o.render;
-    fine.noise_sigma_dn = 0.0;
-    cv::Mat fine_img = RenderOrthophoto(terrain, orbital_shadow, 0.0, h,
-                                        o.orbital_gsd_m * ocols / fcols, fcols, frows, fine, 0);
-    cv::Mat orbital;
-    cv::resize(fine_img, orbital, cv::Size(ocols, orows), 0, 0, cv::INTER_AREA);
-    if (o.orbital_blur_px > 0.0)
-      cv::GaussianBlur(orbital, orbital, cv::Size(0, 0), o.orbital_blur_px);
-    for (int r = 0; r < orbital.rows; ++r) {
-      cv::Vec3b* row = orbital.ptr<cv::Vec3b>(r);
-      for (int c = 0; c < orbital.cols; ++c) {
-        for (int k = 0; k < 3; ++k) {
-          Rng px(Hash3(o.seed, 0x0B1, static_cast<uint64_t>(r) * 100000 + c), k);
-          const double v = row[c][k] + 2.0 * px.Normal();
-          row[c][k] = static_cast<uint8_t>(std::clamp(std::lround(v), 0L, 255L));
-        }
+// rover/: intrinsics, mount, true poses and path, odometry, and (if asked) the frames.
+Status WriteRover(const Scene& scene, Writer* out, SceneSummary* summary) {
+  const SceneOptions& o = scene.options;
+  HELIMAP_RETURN_IF_ERROR(out->Text("rover/cameras.json", o.rover_camera.ToJson()));
+  nlohmann::json mount;
+  mount["height_m"] = o.rover.camera_height_m;
+  mount["pitch_down_deg"] = o.rover.pitch_down_deg;
+  HELIMAP_RETURN_IF_ERROR(out->Text("rover/mount.json", mount.dump(2) + "\n"));
+  std::string poses = "name,time_s,qw,qx,qy,qz,tx,ty,tz\n";
+  std::string path = "step,time_s,x_m,y_m,z_m,heading_rad,slip\n";
+  std::string odo = "step,time_s,dx_m,dy_m,dheading_rad\n";
+  for (const RoverStep& s : scene.traverse) {
+    poses += PoseRow(s.name, s.time_s, s.cam_from_world);
+    path += std::to_string(s.step) + "," + Fixed(s.time_s, 4) + "," + Num(s.x_m) + "," +
+            Num(s.y_m) + "," + Num(s.z_m) + "," + Num(s.heading_rad) + "," + Num(s.slip, 6) + "\n";
+    odo += std::to_string(s.step) + "," + Fixed(s.time_s, 4) + "," + Num(s.odo_dx_m) + "," +
+           Num(s.odo_dy_m) + "," + Num(s.odo_dheading_rad) + "\n";
+  }
+  HELIMAP_RETURN_IF_ERROR(out->Text("rover/poses.csv", poses));
+  HELIMAP_RETURN_IF_ERROR(out->Text("rover/path.csv", path));
+  HELIMAP_RETURN_IF_ERROR(out->Text("rover/odometry.csv", odo));
+  if (!o.write_rover_images) return Status::Ok();
+  Progress progress("rendering rover frames", static_cast<long long>(scene.traverse.size()));
+  const double t0 = NowS();
+  for (const RoverStep& s : scene.traverse) {
+    const RenderResult r =
+        RenderPerspective(*scene.terrain, *scene.rover_shadow, o.rover_camera, s.cam_from_world,
+                          o.render, Hash3(o.seed, 0x20E, s.step));
+    HELIMAP_RETURN_IF_ERROR(out->Image("rover/images/" + s.name, r.image));
+    progress.Increment();
+  }
+  summary->rover_frames = static_cast<int>(scene.traverse.size());
+  if (summary->rover_frames > 0)
+    summary->seconds_per_rover_image = (NowS() - t0) / summary->rover_frames;
+  return Status::Ok();
+}
+
+// truth/points.csv: rock tops, crater centres, markers.
+Status WriteTruthPoints(const Terrain& terrain, Writer* out) {
+  std::string pts = "id,kind,x_m,y_m,z_m\n";
+  int id = 0;
+  for (const Rock& r : terrain.rocks()) {
+    pts += std::to_string(id++) + ",rock_top," + Num(r.x_m) + "," + Num(r.y_m) + "," +
+           Num(r.top_z_m) + "\n";
+  }
+  for (const Crater& c : terrain.craters()) {
+    pts += std::to_string(id++) + ",crater_centre," + Num(c.x_m) + "," + Num(c.y_m) + "," +
+           Num(c.floor_z_m) + "\n";
+  }
+  for (const Marker& m : terrain.markers()) {
+    pts += std::to_string(id++) + ",marker," + Num(m.x_m) + "," + Num(m.y_m) + "," +
+           Num(terrain.HeightAt(m.x_m, m.y_m)) + "\n";
+  }
+  return out->Text("truth/points.csv", pts);
+}
+
+// truth/orthophoto.png + .json and truth/dem.tiff + .json.
+Status WriteOrthophotoAndDem(const Scene& scene, Writer* out) {
+  const SceneOptions& o = scene.options;
+  const Terrain& terrain = *scene.terrain;
+  const double w = terrain.width_m(), h = terrain.height_m();
+  const int cols = static_cast<int>(std::lround(w / o.ortho_gsd_m));
+  const int rows = static_cast<int>(std::lround(h / o.ortho_gsd_m));
+  RenderOptions ro = o.render;
+  const cv::Mat ortho = RenderOrthophoto(terrain, *scene.aerial_shadow, 0.0, h, o.ortho_gsd_m, cols,
+                                         rows, ro, Hash3(o.seed, 0x0E7, 0));
+  HELIMAP_RETURN_IF_ERROR(out->Image("truth/orthophoto.png", ortho));
+  nlohmann::json oj;
+  oj["gsd_m"] = o.ortho_gsd_m;
+  oj["width"] = cols;
+  oj["height"] = rows;
+  oj["world_from_pixel"] = Georef(o.ortho_gsd_m, 0, 0, 0, -o.ortho_gsd_m, h);
+  HELIMAP_RETURN_IF_ERROR(out->Text("truth/orthophoto.json", oj.dump(2) + "\n"));
+
+  cv::Mat dem(terrain.ny(), terrain.nx(), CV_32F);
+  for (int r = 0; r < terrain.ny(); ++r) {
+    float* row = dem.ptr<float>(r);
+    for (int i = 0; i < terrain.nx(); ++i) row[i] = terrain.VertexHeight(i, terrain.ny() - 1 - r);
+  }
+  HELIMAP_RETURN_IF_ERROR(out->Image("truth/dem.tiff", dem));
+  nlohmann::json dj;
+  const double cell = terrain.cell_m();
+  dj["cell_m"] = cell;
+  dj["width"] = terrain.nx();
+  dj["height"] = terrain.ny();
+  dj["units"] = "metres above world z = 0";
+  dj["world_from_pixel"] = Georef(cell, 0, -0.5 * cell, 0, -cell, (terrain.ny() - 0.5) * cell);
+  return out->Text("truth/dem.json", dj.dump(2) + "\n");
+}
+
+// orbital/orbital.png + .json: a fine nadir render under the orbital sun, area-averaged to the
+// coarse GSD, blurred by the PSF, with its own noise.
+Status WriteOrbital(const Scene& scene, Writer* out) {
+  const SceneOptions& o = scene.options;
+  const Terrain& terrain = *scene.terrain;
+  const double w = terrain.width_m(), h = terrain.height_m();
+  const ShadowMap orbital_shadow = ShadowMap::Compute(terrain, o.orbital_sun);
+  const double fine_gsd = std::max(o.ortho_gsd_m, o.orbital_gsd_m / 4.0);
+  const int ocols = std::max(1, static_cast<int>(std::lround(w / o.orbital_gsd_m)));
+  const int orows = std::max(1, static_cast<int>(std::lround(h / o.orbital_gsd_m)));
+  const int fcols = static_cast<int>(std::lround(ocols * o.orbital_gsd_m / fine_gsd));
+  const int frows = static_cast<int>(std::lround(orows * o.orbital_gsd_m / fine_gsd));
+  RenderOptions fine = o.render;
+  fine.noise_sigma_dn = 0.0;
+  cv::Mat fine_img = RenderOrthophoto(terrain, orbital_shadow, 0.0, h,
+                                      o.orbital_gsd_m * ocols / fcols, fcols, frows, fine, 0);
+  cv::Mat orbital;
+  cv::resize(fine_img, orbital, cv::Size(ocols, orows), 0, 0, cv::INTER_AREA);
+  if (o.orbital_blur_px > 0.0)
+    cv::GaussianBlur(orbital, orbital, cv::Size(0, 0), o.orbital_blur_px);
+  for (int r = 0; r < orbital.rows; ++r) {
+    cv::Vec3b* row = orbital.ptr<cv::Vec3b>(r);
+    for (int c = 0; c < orbital.cols; ++c) {
+      for (int k = 0; k < 3; ++k) {
+        Rng px(Hash3(o.seed, 0x0B1, static_cast<uint64_t>(r) * 100000 + c), k);
+        const double v = row[c][k] + 2.0 * px.Normal();
+        row[c][k] = static_cast<uint8_t>(std::clamp(std::lround(v), 0L, 255L));
       }
     }
-    HELIMAP_RETURN_IF_ERROR(out.Image("orbital/orbital.png", orbital));
-    nlohmann::json bj;
-    bj["gsd_m"] = o.orbital_gsd_m;
-    bj["width"] = ocols;
-    bj["height"] = orows;
-    bj["sun"] = {{"azimuth_deg", o.orbital_sun.azimuth_deg},
-                 {"elevation_deg", o.orbital_sun.elevation_deg}};
-    bj["world_from_pixel"] = Georef(o.orbital_gsd_m, 0, 0, 0, -o.orbital_gsd_m, h);
-    // Like a GeoTIFF, the orbital image says where on the planet it is (geomatch/georef.h reads
-    // it), so that a geo-registered map can be put into its frame through lat/lon.
-    if (o.geo_tag) bj["geo_origin"] = GeoOriginJson(o.geo_origin);
-    HELIMAP_RETURN_IF_ERROR(out.Text("orbital/orbital.json", bj.dump(2) + "\n"));
   }
+  HELIMAP_RETURN_IF_ERROR(out->Image("orbital/orbital.png", orbital));
+  nlohmann::json bj;
+  bj["gsd_m"] = o.orbital_gsd_m;
+  bj["width"] = ocols;
+  bj["height"] = orows;
+  bj["sun"] = {{"azimuth_deg", o.orbital_sun.azimuth_deg},
+               {"elevation_deg", o.orbital_sun.elevation_deg}};
+  bj["world_from_pixel"] = Georef(o.orbital_gsd_m, 0, 0, 0, -o.orbital_gsd_m, h);
+  // Like a GeoTIFF, the orbital image says where on the planet it is (geomatch/georef.h reads
+  // it), so that a geo-registered map can be put into its frame through lat/lon.
+  if (o.geo_tag) bj["geo_origin"] = GeoOriginJson(o.geo_origin);
+  return out->Text("orbital/orbital.json", bj.dump(2) + "\n");
+}
 
-  // --- scene.json last: its presence marks a complete scene. ---
+// The survey section of scene.json.
+nlohmann::json SurveyJson(const Scene& scene) {
+  const SceneOptions& o = scene.options;
+  return {{"altitude_m", o.survey.altitude_m},
+          {"forward_overlap", o.survey.forward_overlap},
+          {"side_overlap", o.survey.side_overlap},
+          {"lines", scene.survey.lines},
+          {"speed_m_s", o.survey.speed_m_s},
+          {"video_fps", o.survey.video_fps},
+          {"video_scale", o.video_scale},
+          {"area_m", {o.survey.x0_m, o.survey.y0_m, o.survey.x1_m, o.survey.y1_m}}};
+}
+
+// scene.json (docs/simulator.md).
+nlohmann::json SceneJson(const Scene& scene, const SceneSummary& summary) {
+  const SceneOptions& o = scene.options;
+  const Terrain& terrain = *scene.terrain;
   nlohmann::json j;
   j["format"] = "helimap-sim-scene";
   j["version"] = 1;
   j["seed"] = o.seed;
   j["terrain"] = TerrainTypeName(o.terrain.type);
   j["preset"] = o.preset;
-  j["extent_m"] = {w, h};
+  j["extent_m"] = {terrain.width_m(), terrain.height_m()};
   j["cell_m"] = terrain.cell_m();
   auto sun_json = [](const SunAngles& s) {
     return nlohmann::json{{"azimuth_deg", s.azimuth_deg}, {"elevation_deg", s.elevation_deg}};
@@ -678,14 +726,7 @@ Expected<SceneSummary> WriteScene(const SceneOptions& options, const std::string
   j["gsd_m"] = {{"aerial_nominal", o.survey.altitude_m / o.aerial_camera.fx},
                 {"orthophoto", o.ortho_gsd_m},
                 {"orbital", o.orbital_gsd_m}};
-  j["survey"] = {{"altitude_m", o.survey.altitude_m},
-                 {"forward_overlap", o.survey.forward_overlap},
-                 {"side_overlap", o.survey.side_overlap},
-                 {"lines", scene.survey.lines},
-                 {"speed_m_s", o.survey.speed_m_s},
-                 {"video_fps", o.survey.video_fps},
-                 {"video_scale", o.video_scale},
-                 {"area_m", {o.survey.x0_m, o.survey.y0_m, o.survey.x1_m, o.survey.y1_m}}};
+  j["survey"] = SurveyJson(scene);
   j["rover"] = {{"step_m", o.rover.step_m},
                 {"camera_height_m", o.rover.camera_height_m},
                 {"pitch_down_deg", o.rover.pitch_down_deg},
@@ -714,7 +755,44 @@ Expected<SceneSummary> WriteScene(const SceneOptions& options, const std::string
   j["video"] = summary.video_path.empty()
                    ? nlohmann::json(nullptr)
                    : nlohmann::json(summary.video_path.substr(summary.video_path.rfind("aerial/")));
-  HELIMAP_RETURN_IF_ERROR(out.Text("scene.json", j.dump(2) + "\n"));
+  return j;
+}
+
+}  // namespace
+
+RenderResult RenderSurveyFrame(const Scene& scene, const TimedPose& frame,
+                               AerialSequence sequence) {
+  const SceneOptions& o = scene.options;
+  const bool video = sequence == AerialSequence::kVideo;
+  const CameraModel camera = video ? o.aerial_camera.Scaled(o.video_scale) : o.aerial_camera;
+  return RenderPerspective(*scene.terrain, *scene.aerial_shadow, camera, frame.cam_from_world,
+                           o.render, Hash3(o.seed, video ? 0x71D : 0xAE, frame.index));
+}
+
+Expected<SceneSummary> WriteScene(const SceneOptions& options, const std::string& dir) {
+  const double t_start = NowS();
+  HELIMAP_ASSIGN_OR_RETURN(Scene scene, BuildScene(options));
+  for (const char* sub : {"", "/aerial/images", "/rover/images", "/orbital", "/truth"}) {
+    HELIMAP_RETURN_IF_ERROR(CreateDirectories(dir + sub));
+  }
+  Writer out(dir);
+  SceneSummary summary;
+  summary.dir = dir;
+  summary.rocks = static_cast<int>(scene.terrain->rocks().size());
+  summary.craters = static_cast<int>(scene.terrain->craters().size());
+  HELIMAP_RETURN_IF_ERROR(WriteAerialTrajectory(scene, &out));
+  if (options.write_aerial) HELIMAP_RETURN_IF_ERROR(WriteAerialStills(scene, &out, &summary));
+  if (!scene.survey.video.empty()) {
+    HELIMAP_RETURN_IF_ERROR(WriteSurveyVideo(scene, dir, &out, &summary));
+  }
+  HELIMAP_RETURN_IF_ERROR(WriteRover(scene, &out, &summary));
+  HELIMAP_RETURN_IF_ERROR(WriteTruthPoints(*scene.terrain, &out));
+  if (options.write_truth_images) {
+    HELIMAP_RETURN_IF_ERROR(WriteOrthophotoAndDem(scene, &out));
+    HELIMAP_RETURN_IF_ERROR(WriteOrbital(scene, &out));
+  }
+  // scene.json last: its presence marks a complete scene.
+  HELIMAP_RETURN_IF_ERROR(out.Text("scene.json", SceneJson(scene, summary).dump(2) + "\n"));
   summary.bytes_written = out.bytes();
   summary.seconds_total = NowS() - t_start;
   return summary;

@@ -75,6 +75,15 @@ struct Scene {
 // Generates terrain, shadow maps and trajectories (no image is rendered).
 Expected<Scene> BuildScene(const SceneOptions& options);
 
+// Which sequence of the survey a frame belongs to: it selects the camera (the still camera, or
+// the still camera scaled by video_scale) and the frame's noise and exposure streams.
+enum class AerialSequence { kStills, kVideo };
+
+// Renders one survey frame exactly as WriteScene writes it (before any video encoding): the
+// sequence's camera at `frame`'s pose under the aerial sun, with the frame's sensor noise. Uses all
+// cores; the result does not depend on the thread count.
+RenderResult RenderSurveyFrame(const Scene& scene, const TimedPose& frame, AerialSequence sequence);
+
 // Figures of a written scene.
 struct SceneSummary {
   std::string dir;

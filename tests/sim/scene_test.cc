@@ -15,7 +15,6 @@
 
 #include "base/file_util.h"
 #include "sim/evaluate.h"
-#include "sim/noise.h"
 
 namespace helimap::sim {
 namespace {
@@ -181,16 +180,13 @@ TEST(SimScene, VideoIsH264AtTheRequestedQuality) {
   o.video_crf = 52;
   EXPECT_NE(o.Check().message().find("video_crf"), std::string::npos);
   o.video_crf = 30;
-  // The frames as rendered, before the codec (the simulator's per-frame noise seeds).
+  // The frames as rendered, before the codec.
   auto scene = BuildScene(o);
   ASSERT_TRUE(scene.ok());
   const CameraModel vcam = o.aerial_camera.Scaled(o.video_scale);
   std::vector<cv::Mat> rendered;
   for (const TimedPose& tp : scene->survey.video) {
-    rendered.push_back(RenderPerspective(*scene->terrain, *scene->aerial_shadow, vcam,
-                                         tp.cam_from_world, o.render,
-                                         Hash3(o.seed, 0x71D, tp.index))
-                           .image);
+    rendered.push_back(RenderSurveyFrame(*scene, tp, AerialSequence::kVideo).image);
   }
   ASSERT_GT(rendered.size(), 5u);
   if (std::system("ffmpeg -version > /dev/null 2>&1") != 0) {
