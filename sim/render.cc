@@ -1,6 +1,7 @@
 #include "sim/render.h"
 
 #include <algorithm>
+#include <cassert>
 #include <cmath>
 #include <limits>
 
@@ -63,7 +64,37 @@ Eigen::Vector3d ShadeGround(const Terrain& terrain, const ShadowMap& shadow,
   return o.exposure * light * albedo;
 }
 
+// Gamma-encodes a linear radiance (B, G, R order from R, G, B) to 8 bits with the frame's tone
+// curve and sensor noise; `pixel_key` identifies the pixel in the noise hash.
+void EncodePixel(const Eigen::Vector3d& linear, const RenderOptions& o, const GammaTable& gamma,
+                 uint64_t noise_seed, uint64_t pixel_key, cv::Vec3b* out) {
+  for (int k = 0; k < 3; ++k) {
+    double v = gamma(linear[2 - k]);  // OpenCV stores B, G, R.
+    if (o.gamma_power != 1.0) v = 255.0 * std::pow(v * (1.0 / 255.0), o.gamma_power);
+    if (o.noise_sigma_dn > 0.0) {
+      const uint64_t h = Hash3(noise_seed, pixel_key, k);
+      v += o.noise_sigma_dn * HashNormal(h);
+    }
+    (*out)[k] = static_cast<uint8_t>(std::clamp(std::lround(v), 0L, 255L));
+  }
+}
+
 }  // namespace
+
+RenderOptions ExposureChange::Apply(const RenderOptions& base) const {
+  RenderOptions o = base;
+  o.exposure *= gain;
+  o.gamma_power *= gamma_power;
+  return o;
+}
+
+ExposureChange DrawExposureChange(double jitter, uint64_t seed) {
+  ExposureChange c;
+  if (jitter <= 0.0) return c;
+  c.gain = 1.0 + jitter * (2.0 * HashToUnit(Hash3(seed, 0xE1, 0)) - 1.0);
+  c.gamma_power = 1.0 + 0.1 * jitter * (2.0 * HashToUnit(Hash3(seed, 0xE1, 1)) - 1.0);
+  return c;
+}
 
 Status SunAngles::Check() const {
   if (!(elevation_deg > 0.0) || elevation_deg > 90.0) {
@@ -119,17 +150,33 @@ Status RenderOptions::Check() const {
   if (ambient < 0.0 || ambient >= 1.0) return Status::InvalidArgument("render: ambient in [0, 1)");
   if (!(exposure > 0.0)) return Status::InvalidArgument("render: exposure must be > 0");
   if (noise_sigma_dn < 0.0) return Status::InvalidArgument("render: noise_sigma_dn must be >= 0");
+  if (!(gamma_power >= 0.5) || gamma_power > 2.0) {
+    return Status::InvalidArgument("render: gamma_power must be in [0.5, 2]");
+  }
   return Status::Ok();
 }
 
 RenderResult RenderPerspective(const Terrain& terrain, const ShadowMap& shadow,
                                const CameraModel& camera, const Pose& cam_from_world,
                                const RenderOptions& options, uint64_t noise_seed) {
+  return RenderMotionBlurred(terrain, shadow, camera, {cam_from_world}, options, noise_seed);
+}
+
+RenderResult RenderMotionBlurred(const Terrain& terrain, const ShadowMap& shadow,
+                                 const CameraModel& camera, const std::vector<Pose>& exposure_poses,
+                                 const RenderOptions& options, uint64_t noise_seed) {
+  assert(!exposure_poses.empty());
   RenderResult result;
   result.image.create(camera.height, camera.width, CV_8UC3);
   if (options.want_world_points) result.world_points.create(camera.height, camera.width, CV_32FC3);
-  const Eigen::Vector3d centre = cam_from_world.Centre();
-  const Eigen::Matrix3d world_from_cam = cam_from_world.q.conjugate().toRotationMatrix();
+  std::vector<Eigen::Vector3d> centres;
+  std::vector<Eigen::Matrix3d> world_from_cams;
+  for (const Pose& p : exposure_poses) {
+    centres.push_back(p.Centre());
+    world_from_cams.push_back(p.q.conjugate().toRotationMatrix());
+  }
+  const size_t middle = exposure_poses.size() / 2;
+  const double inv_poses = 1.0 / static_cast<double>(exposure_poses.size());
   const Eigen::Vector3d sun = shadow.sun().Direction();
   const int ss = options.samples_per_axis;
   const double inv_ss = 1.0 / ss;
@@ -140,40 +187,44 @@ RenderResult RenderPerspective(const Terrain& terrain, const ShadowMap& shadow,
     for (int r = rows.start; r < rows.end; ++r) {
       cv::Vec3b* out = result.image.ptr<cv::Vec3b>(r);
       for (int c = 0; c < camera.width; ++c) {
-        Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-        for (int sy = 0; sy < ss; ++sy) {
-          for (int sx = 0; sx < ss; ++sx) {
-            // Sample positions in COLMAP pixel coordinates (pixel (c, r) spans [c, c+1)).
-            const Eigen::Vector2d px(c + (sx + 0.5) * inv_ss, r + (sy + 0.5) * inv_ss);
-            const Eigen::Vector3d d = world_from_cam * camera.UnprojectToRay(px);
-            double t = 0.0;
-            if (!terrain.Intersect(centre, d, 1e-4, 1e5, &t)) {
-              // Sky brightens a little towards the horizon.
-              sum += kSky * (0.85 + 0.3 * (1.0 - std::clamp(d.z(), 0.0, 1.0)));
-              continue;
+        Eigen::Vector3d total = Eigen::Vector3d::Zero();
+        for (size_t e = 0; e < centres.size(); ++e) {
+          const Eigen::Vector3d& centre = centres[e];
+          const Eigen::Matrix3d& world_from_cam = world_from_cams[e];
+          Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+          for (int sy = 0; sy < ss; ++sy) {
+            for (int sx = 0; sx < ss; ++sx) {
+              // Sample positions in COLMAP pixel coordinates (pixel (c, r) spans [c, c+1)).
+              const Eigen::Vector2d px(c + (sx + 0.5) * inv_ss, r + (sy + 0.5) * inv_ss);
+              const Eigen::Vector3d d = world_from_cam * camera.UnprojectToRay(px);
+              double t = 0.0;
+              if (!terrain.Intersect(centre, d, 1e-4, 1e5, &t)) {
+                // Sky brightens a little towards the horizon.
+                sum += kSky * (0.85 + 0.3 * (1.0 - std::clamp(d.z(), 0.0, 1.0)));
+                continue;
+              }
+              const Eigen::Vector3d p = centre + t * d;
+              const Eigen::Vector3d n = terrain.NormalAt(p.x(), p.y());
+              const double footprint = t * pixel_angle * inv_ss / std::max(0.25, -n.dot(d));
+              sum += ShadeGround(terrain, shadow, sun, p, footprint, options);
             }
-            const Eigen::Vector3d p = centre + t * d;
-            const Eigen::Vector3d n = terrain.NormalAt(p.x(), p.y());
-            const double footprint = t * pixel_angle * inv_ss / std::max(0.25, -n.dot(d));
-            sum += ShadeGround(terrain, shadow, sun, p, footprint, options);
+          }
+          sum *= inv_ss * inv_ss;
+          if (centres.size() == 1) {
+            total = sum;
+          } else {
+            total += sum * inv_poses;
           }
         }
-        sum *= inv_ss * inv_ss;
-        for (int k = 0; k < 3; ++k) {
-          double v = gamma(sum[2 - k]);  // OpenCV stores B, G, R.
-          if (options.noise_sigma_dn > 0.0) {
-            const uint64_t h = Hash3(noise_seed, static_cast<uint64_t>(r) * 65536u + c, k);
-            v += options.noise_sigma_dn * HashNormal(h);
-          }
-          out[c][k] = static_cast<uint8_t>(std::clamp(std::lround(v), 0L, 255L));
-        }
+        EncodePixel(total, options, gamma, noise_seed, static_cast<uint64_t>(r) * 65536u + c,
+                    &out[c]);
         if (options.want_world_points) {
           const Eigen::Vector2d px(c + 0.5, r + 0.5);
-          const Eigen::Vector3d d = world_from_cam * camera.UnprojectToRay(px);
+          const Eigen::Vector3d d = world_from_cams[middle] * camera.UnprojectToRay(px);
           double t = 0.0;
           cv::Vec3f& wp = result.world_points.at<cv::Vec3f>(r, c);
-          if (terrain.Intersect(centre, d, 1e-4, 1e5, &t)) {
-            const Eigen::Vector3d p = centre + t * d;
+          if (terrain.Intersect(centres[middle], d, 1e-4, 1e5, &t)) {
+            const Eigen::Vector3d p = centres[middle] + t * d;
             wp = cv::Vec3f(static_cast<float>(p.x()), static_cast<float>(p.y()),
                            static_cast<float>(p.z()));
           } else {
@@ -208,14 +259,8 @@ cv::Mat RenderOrthophoto(const Terrain& terrain, const ShadowMap& shadow, double
           }
         }
         sum *= inv_ss * inv_ss;
-        for (int k = 0; k < 3; ++k) {
-          double v = gamma(sum[2 - k]);
-          if (options.noise_sigma_dn > 0.0) {
-            const uint64_t h = Hash3(noise_seed, static_cast<uint64_t>(r) * 1048576u + c, k);
-            v += options.noise_sigma_dn * HashNormal(h);
-          }
-          out[c][k] = static_cast<uint8_t>(std::clamp(std::lround(v), 0L, 255L));
-        }
+        EncodePixel(sum, options, gamma, noise_seed, static_cast<uint64_t>(r) * 1048576u + c,
+                    &out[c]);
       }
     }
   });

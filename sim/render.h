@@ -55,8 +55,25 @@ struct RenderOptions {
   double noise_sigma_dn = 1.2;     // Sensor noise, standard deviation in 8-bit levels (0 = none).
   bool bump = true;                // Millimetre bump texture in the shading normal.
   bool want_world_points = false;  // Also return each pixel's hit point (centre ray), for tests.
+  // Power applied to the gamma-encoded value in [0, 1] before the noise, [0.5, 2]: the tone curve
+  // becomes x^(gamma_power / 2.2) (exposure jitter); 1 = the plain 1/2.2 curve.
+  double gamma_power = 1.0;
   Status Check() const;
 };
+
+// One frame's auto-exposure change (a camera that meters every frame anew): `gain` multiplies
+// RenderOptions::exposure (linear light) and `gamma_power` multiplies RenderOptions::gamma_power.
+struct ExposureChange {
+  double gain = 1.0;
+  double gamma_power = 1.0;
+  // `base` with this change applied.
+  RenderOptions Apply(const RenderOptions& base) const;
+};
+
+// Draws a frame's exposure change for an exposure jitter `jitter` in [0, 0.9]: gain uniform in
+// [1 - jitter, 1 + jitter], gamma power uniform in [1 - jitter / 10, 1 + jitter / 10]. A pure
+// function of (jitter, seed): use one seed per frame. jitter 0 gives no change.
+ExposureChange DrawExposureChange(double jitter, uint64_t seed);
 
 // A rendered image: 8-bit BGR (OpenCV order) and, if requested, CV_32FC3 world hit points of the
 // pixel-centre rays (NaN where the ray hit nothing).
@@ -71,6 +88,15 @@ struct RenderResult {
 RenderResult RenderPerspective(const Terrain& terrain, const ShadowMap& shadow,
                                const CameraModel& camera, const Pose& cam_from_world,
                                const RenderOptions& options, uint64_t noise_seed);
+
+// Renders a frame whose camera moves while the shutter is open (motion blur): each pixel's linear
+// radiance is averaged over `exposure_poses` (sub-frame poses spread evenly over the exposure, see
+// TimedPose::exposure), then gamma-encoded and noised once, as a sensor integrates light during
+// the exposure. World points (if requested) are those of the middle pose. With one pose the result
+// is RenderPerspective's; `exposure_poses` must not be empty.
+RenderResult RenderMotionBlurred(const Terrain& terrain, const ShadowMap& shadow,
+                                 const CameraModel& camera, const std::vector<Pose>& exposure_poses,
+                                 const RenderOptions& options, uint64_t noise_seed);
 
 // A north-up orthophoto of the world rectangle [x0, x0 + cols*gsd] x [y_top - rows*gsd, y_top]:
 // pixel (c, r) (0-based) shows world point (x0 + (c + 0.5) gsd, y_top - (r + 0.5) gsd).
