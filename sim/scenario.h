@@ -26,7 +26,11 @@ struct TimedPose {
   std::string name;  // Image file name ("000012.png") or empty for video frames.
   int index = 0;     // Frame number within its sequence.
   double time_s = 0;
-  Pose cam_from_world;
+  Pose cam_from_world;  // At the middle of the exposure.
+  int line = -1;        // Flight line of the plan (0 = westmost) it was taken on; -1: a turn.
+  // Sub-frame poses spread evenly over the exposure, oldest first, for motion blur (the middle one
+  // is cam_from_world); empty when the exposure is instantaneous (SurveyOptions::motion_blur_px 0).
+  std::vector<Pose> exposure;
 };
 
 struct SurveyOptions {
@@ -42,17 +46,38 @@ struct SurveyOptions {
   double forward_tilt_deg = 0.0;    // Constant tilt of the camera towards the direction of travel.
   double video_fps = 2.0;           // Video frame rate (0 = no video frames).
   uint64_t seed = 1;
+  // Hard surveys, for the map builder's robustness matrix (docs/simulator.md); all off by default.
+  int gap_first_line = 0;   // First flight line of the plan (0 = westmost) that is not flown ...
+  int gap_lines = 0;        // ... and the number of consecutive lines left out (0 = no gap).
+  int gap_first_still = 0;  // First still (index in the gap-free plan's flight order) not taken ...
+  int gap_stills = 0;       // ... and the number of consecutive stills of its line left out.
+  double oblique_roll_deg = 0.0;  // Camera roll on the oblique line, degrees, > 0 looks to the
+                                  // right of the direction of travel (0 = no oblique line).
+  int oblique_line = -1;          // Line of the plan flown oblique; -1 = the middle (lines / 2).
+  // Camera motion during each exposure, in still-camera pixels at the nominal altitude (0 = sharp):
+  // the exposure lasts motion_blur_px * altitude_m / (fy * speed_m_s) seconds, for stills and
+  // video.
+  double motion_blur_px = 0.0;
   Status Check() const;
 };
 
 struct Survey {
-  std::vector<TimedPose> stills;  // Named 000000.png ...
+  std::vector<TimedPose> stills;  // Named 000000.png ... in flight order (renumbered over gaps).
   std::vector<TimedPose> video;   // Frames of the same flight at video_fps.
-  int lines = 0;                  // Number of flight lines.
+  int lines = 0;                  // Number of flight lines of the plan (including a gap's lines).
+  int per_line = 0;               // Stills per line of the plan (before a still gap).
+  double line_spacing_m = 0.0;    // East-west distance between neighbouring lines of the plan.
+  double exposure_s = 0.0;        // Exposure time of every frame (motion blur; 0 = instantaneous).
+  int oblique_line = -1;          // The line of the plan flown oblique, -1 when none.
 };
 
 // Plans the lawnmower survey for `camera` (used for the footprint). Lines run north-south
-// (along y), alternating direction; image "up" points along the direction of travel.
+// (along y), alternating direction; image "up" points along the direction of travel. A line gap
+// removes the lines from the flight (the helicopter crosses over to the next flown line, and the
+// lines after the gap keep alternating); a still gap only skips the shutter (the flight and the
+// video go on). Errors: a line gap that does not leave lines on both sides, a still gap that
+// crosses the end of its line or lies in the line gap, an oblique line outside the plan or in the
+// gap.
 Expected<Survey> PlanSurvey(const SurveyOptions& options, const CameraModel& camera);
 
 struct RoverOptions {
