@@ -254,6 +254,9 @@ Status SceneOptions::Check() const {
   if (!(video_scale > 0.05) || video_scale > 1.0) {
     return Status::InvalidArgument("scene: video_scale must be in (0.05, 1]");
   }
+  if (!(aerial_exposure_jitter >= 0.0) || aerial_exposure_jitter > 0.9) {
+    return Status::InvalidArgument("scene: aerial_exposure_jitter must be in [0, 0.9]");
+  }
   if (video_crf < 0 || video_crf > 51) {
     return Status::InvalidArgument("scene: video_crf must be in [0, 51]");
   }
@@ -475,7 +478,21 @@ class VideoSink {
   cv::VideoWriter writer_;
 };
 
-// aerial/cameras.json, poses.csv and gps.csv.
+// The exposure changes of a sequence's frames: `name,gain,gamma_power` (stills) or
+// `frame,gain,gamma_power` (video).
+std::string ExposureCsv(const SceneOptions& o, const std::vector<TimedPose>& frames,
+                        AerialSequence sequence) {
+  const bool video = sequence == AerialSequence::kVideo;
+  std::string csv = video ? "frame,gain,gamma_power\n" : "name,gain,gamma_power\n";
+  for (const TimedPose& tp : frames) {
+    const ExposureChange e = FrameExposure(o, sequence, tp.index);
+    csv += (video ? std::to_string(tp.index) : tp.name) + "," + Num(e.gain) + "," +
+           Num(e.gamma_power) + "\n";
+  }
+  return csv;
+}
+
+// aerial/cameras.json, poses.csv, gps.csv and (with exposure jitter) exposure.csv.
 Status WriteAerialTrajectory(const Scene& scene, Writer* out) {
   const SceneOptions& o = scene.options;
   HELIMAP_RETURN_IF_ERROR(out->Text("aerial/cameras.json", o.aerial_camera.ToJson()));
@@ -488,6 +505,10 @@ Status WriteAerialTrajectory(const Scene& scene, Writer* out) {
   }
   HELIMAP_RETURN_IF_ERROR(out->Text("aerial/poses.csv", poses));
   if (o.geo_tag) HELIMAP_RETURN_IF_ERROR(out->Text("aerial/gps.csv", gps));
+  if (o.aerial_exposure_jitter > 0.0) {
+    HELIMAP_RETURN_IF_ERROR(out->Text(
+        "aerial/exposure.csv", ExposureCsv(o, scene.survey.stills, AerialSequence::kStills)));
+  }
   return Status::Ok();
 }
 
@@ -524,6 +545,10 @@ Status WriteSurveyVideo(const Scene& scene, const std::string& dir, Writer* out,
   HELIMAP_RETURN_IF_ERROR(out->Text("aerial/video_poses.csv", vposes));
   if (o.geo_tag) HELIMAP_RETURN_IF_ERROR(out->Text("aerial/video_telemetry.csv", telemetry));
   HELIMAP_RETURN_IF_ERROR(out->Text("aerial/video_cameras.json", vcam.ToJson()));
+  if (o.aerial_exposure_jitter > 0.0) {
+    HELIMAP_RETURN_IF_ERROR(out->Text("aerial/video_exposure.csv",
+                                      ExposureCsv(o, scene.survey.video, AerialSequence::kVideo)));
+  }
   VideoSink sink;
   bool opened = false;
   HELIMAP_RETURN_IF_ERROR(sink.Open(o, vcam, dir, &opened));
@@ -688,14 +713,40 @@ Status WriteOrbital(const Scene& scene, Writer* out) {
 // The survey section of scene.json.
 nlohmann::json SurveyJson(const Scene& scene) {
   const SceneOptions& o = scene.options;
-  return {{"altitude_m", o.survey.altitude_m},
-          {"forward_overlap", o.survey.forward_overlap},
-          {"side_overlap", o.survey.side_overlap},
-          {"lines", scene.survey.lines},
-          {"speed_m_s", o.survey.speed_m_s},
-          {"video_fps", o.survey.video_fps},
-          {"video_scale", o.video_scale},
-          {"area_m", {o.survey.x0_m, o.survey.y0_m, o.survey.x1_m, o.survey.y1_m}}};
+  nlohmann::json j = {{"altitude_m", o.survey.altitude_m},
+                      {"forward_overlap", o.survey.forward_overlap},
+                      {"side_overlap", o.survey.side_overlap},
+                      {"lines", scene.survey.lines},
+                      {"speed_m_s", o.survey.speed_m_s},
+                      {"video_fps", o.survey.video_fps},
+                      {"video_scale", o.video_scale},
+                      {"area_m", {o.survey.x0_m, o.survey.y0_m, o.survey.x1_m, o.survey.y1_m}}};
+  // The hard-survey options only when on, so that a default scene's scene.json is unchanged.
+  if (o.survey.gap_lines > 0) {
+    j["gap_lines"] = {{"first", o.survey.gap_first_line}, {"count", o.survey.gap_lines}};
+  }
+  if (o.survey.gap_stills > 0) {
+    j["gap_stills"] = {{"first", o.survey.gap_first_still}, {"count", o.survey.gap_stills}};
+  }
+  if (scene.survey.oblique_line >= 0) {
+    j["oblique_leg"] = {{"line", scene.survey.oblique_line},
+                        {"roll_deg", o.survey.oblique_roll_deg}};
+  }
+  if (o.survey.motion_blur_px > 0.0) {
+    const size_t subframes =
+        scene.survey.stills.empty() ? 0 : scene.survey.stills.front().exposure.size();
+    j["motion_blur"] = {{"still_px", o.survey.motion_blur_px},
+                        {"video_px", o.survey.motion_blur_px * o.video_scale},
+                        {"exposure_s", scene.survey.exposure_s},
+                        {"subframes", subframes}};
+  }
+  if (o.aerial_exposure_jitter > 0.0) {
+    const double f = o.aerial_exposure_jitter;
+    j["exposure_jitter"] = {{"jitter", f},
+                            {"gain", {1.0 - f, 1.0 + f}},
+                            {"gamma_power", {1.0 - 0.1 * f, 1.0 + 0.1 * f}}};
+  }
+  return j;
 }
 
 // scene.json (docs/simulator.md).
@@ -760,13 +811,25 @@ nlohmann::json SceneJson(const Scene& scene, const SceneSummary& summary) {
 
 }  // namespace
 
+ExposureChange FrameExposure(const SceneOptions& options, AerialSequence sequence, int index) {
+  const uint64_t stream = sequence == AerialSequence::kVideo ? 0xE6 : 0xE5;
+  return DrawExposureChange(options.aerial_exposure_jitter,
+                            Hash3(options.seed, stream, static_cast<uint64_t>(index)));
+}
+
 RenderResult RenderSurveyFrame(const Scene& scene, const TimedPose& frame,
                                AerialSequence sequence) {
   const SceneOptions& o = scene.options;
   const bool video = sequence == AerialSequence::kVideo;
   const CameraModel camera = video ? o.aerial_camera.Scaled(o.video_scale) : o.aerial_camera;
-  return RenderPerspective(*scene.terrain, *scene.aerial_shadow, camera, frame.cam_from_world,
-                           o.render, Hash3(o.seed, video ? 0x71D : 0xAE, frame.index));
+  const RenderOptions render = FrameExposure(o, sequence, frame.index).Apply(o.render);
+  const uint64_t noise_seed = Hash3(o.seed, video ? 0x71D : 0xAE, frame.index);
+  if (frame.exposure.empty()) {
+    return RenderPerspective(*scene.terrain, *scene.aerial_shadow, camera, frame.cam_from_world,
+                             render, noise_seed);
+  }
+  return RenderMotionBlurred(*scene.terrain, *scene.aerial_shadow, camera, frame.exposure, render,
+                             noise_seed);
 }
 
 Expected<SceneSummary> WriteScene(const SceneOptions& options, const std::string& dir) {

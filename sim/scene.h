@@ -35,8 +35,12 @@ struct SceneOptions {
   // The ffmpeg command-line tool (found in PATH, or a path) that encodes the video with libx264;
   // "" or not found: OpenCV's VideoWriter (H.264 at its fixed CRF 23, then mp4v, then MJPG).
   std::string video_ffmpeg = "ffmpeg";
-  CameraModel rover_camera;      // Rover mast camera.
-  SurveyOptions survey;          // Lawnmower flight (video_fps = 0 disables the video).
+  CameraModel rover_camera;  // Rover mast camera.
+  SurveyOptions survey;      // Lawnmower flight (video_fps = 0 disables the video).
+  // Auto-exposure jitter of the survey stills and video frames, [0, 0.9]: every frame's gain is
+  // drawn in [1 - F, 1 + F] and its gamma power in [1 - F/10, 1 + F/10] (DrawExposureChange),
+  // deterministic from the seed; 0 = every frame exposed alike.
+  double aerial_exposure_jitter = 0.0;
   RoverOptions rover;            // Traverse and odometry noise.
   SunAngles aerial_sun;          // Sun during the flight (and for the truth orthophoto).
   SunAngles rover_sun;           // Sun during the traverse.
@@ -80,9 +84,14 @@ Expected<Scene> BuildScene(const SceneOptions& options);
 enum class AerialSequence { kStills, kVideo };
 
 // Renders one survey frame exactly as WriteScene writes it (before any video encoding): the
-// sequence's camera at `frame`'s pose under the aerial sun, with the frame's sensor noise. Uses all
-// cores; the result does not depend on the thread count.
+// sequence's camera at `frame`'s pose under the aerial sun, with the frame's motion blur
+// (frame.exposure), exposure change (FrameExposure) and sensor noise. Uses all cores; the result
+// does not depend on the thread count.
 RenderResult RenderSurveyFrame(const Scene& scene, const TimedPose& frame, AerialSequence sequence);
+
+// The exposure change of survey frame `index` of `sequence` (none when aerial_exposure_jitter is
+// 0).
+ExposureChange FrameExposure(const SceneOptions& options, AerialSequence sequence, int index);
 
 // Figures of a written scene.
 struct SceneSummary {

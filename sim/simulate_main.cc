@@ -1,6 +1,9 @@
 // simulate: writes a self-contained simulated Mars-yard scene (docs/simulator.md).
 //
 //   simulate scene --terrain rich|poor|repetitive --seed N [--preset small|yard|large] --out DIR
+//       [--gap-lines K,N] [--gap-stills FIRST,COUNT] [--motion-blur PX] [--exposure-jitter F]
+//       [--oblique-leg DEG[,LINE]] ...   (hard surveys; all options: simulate scene --help)
+#include <cmath>
 #include <cstdio>
 #include <iostream>
 #include <string>
@@ -52,6 +55,13 @@ int Main(int argc, char** argv) {
   args.AddOption("gps-sigma", "GPS noise: horizontal_m,vertical_m");
   args.AddOption("samples", "supersampling rays per pixel axis (1 = prefiltered texture only)");
   args.AddOption("distortion", "aerial and rover lens distortion k1,k2,p1,p2");
+  args.AddOption("gap-lines", "leave out N flight lines from line K (0 = westmost): K,N");
+  args.AddOption("gap-stills",
+                 "skip COUNT stills of one line from still FIRST (plan order): FIRST,COUNT");
+  args.AddOption("motion-blur", "camera motion during each exposure, still pixels");
+  args.AddOption("exposure-jitter", "per-frame gain in [1-F, 1+F] (and gamma power +-F/10): F");
+  args.AddOption("oblique-leg",
+                 "roll of one line, degrees (> 0 looks right), and the line: DEG[,LINE]");
   args.AddFlag("no-video", "do not render the survey video");
   args.AddFlag("no-images", "write trajectories and truth only, no aerial/rover frames");
   if (Status s = args.Parse(argc, argv, 2); !s.ok()) return ExitWithError(kProgram, s);
@@ -84,7 +94,21 @@ int Main(int argc, char** argv) {
     *v = *parsed;
     return Status::Ok();
   };
+  // Non-negative integers, e.g. "--gap-lines 1,2".
+  auto counts = [&](const std::string& name, std::vector<int>* out) -> Status {
+    std::vector<double> parsed;
+    HELIMAP_RETURN_IF_ERROR(pair(name, 2, &parsed));
+    out->clear();
+    for (double d : parsed) {
+      if (!(d >= 0.0) || d > 1e6 || d != std::floor(d)) {
+        return Status::InvalidArgument("--" + name + " needs two non-negative integers");
+      }
+      out->push_back(static_cast<int>(d));
+    }
+    return Status::Ok();
+  };
   std::vector<double> v;
+  std::vector<int> n;
   Status s;
   if (args.Has("aerial-sun") && (s = pair("aerial-sun", 2, &v)).ok()) o.aerial_sun = {v[0], v[1]};
   if (s.ok() && args.Has("rover-sun") && (s = pair("rover-sun", 2, &v)).ok())
@@ -126,6 +150,30 @@ int Main(int argc, char** argv) {
       c->k2 = v[1];
       c->p1 = v[2];
       c->p2 = v[3];
+    }
+  }
+  if (s.ok() && args.Has("gap-lines") && (s = counts("gap-lines", &n)).ok()) {
+    o.survey.gap_first_line = n[0];
+    o.survey.gap_lines = n[1];
+  }
+  if (s.ok() && args.Has("gap-stills") && (s = counts("gap-stills", &n)).ok()) {
+    o.survey.gap_first_still = n[0];
+    o.survey.gap_stills = n[1];
+  }
+  if (s.ok() && args.Has("motion-blur")) s = number("motion-blur", &o.survey.motion_blur_px);
+  if (s.ok() && args.Has("exposure-jitter"))
+    s = number("exposure-jitter", &o.aerial_exposure_jitter);
+  if (s.ok() && args.Has("oblique-leg")) {
+    auto parsed = args.GetDoubles("oblique-leg");
+    if (!parsed.ok()) {
+      s = parsed.status();
+    } else if (parsed->empty() || parsed->size() > 2 ||
+               (parsed->size() == 2 &&
+                ((*parsed)[1] < 0 || (*parsed)[1] != std::floor((*parsed)[1])))) {
+      s = Status::InvalidArgument("--oblique-leg needs DEG or DEG,LINE (LINE a line index >= 0)");
+    } else {
+      o.survey.oblique_roll_deg = (*parsed)[0];
+      if (parsed->size() == 2) o.survey.oblique_line = static_cast<int>((*parsed)[1]);
     }
   }
   if (!s.ok()) return ExitWithError(kProgram, s);
