@@ -221,3 +221,52 @@ TEST_F(SimScene, VideoAtTheStillsResolutionIsAsGoodAsTheStills) {
 
 }  // namespace
 }  // namespace helimap::mapbuilder
+
+namespace helimap::mapbuilder {
+namespace {
+
+// Issue 13: a lawnmower with a gap of three flight lines (at 2 m altitude the lines either side
+// no longer overlap) splits COLMAP's mapper into two models. With an RTK-class GPS (1 cm
+// horizontal, 2 cm vertical) the build places both by their GPS, merges them, and the one map's
+// camera centres are within 2 cm of the truth. Measured (seed 1): 2 models of 24 images, 48/48
+// in one map, centres 0.9 cm RMS.
+TEST(SimSceneGap, TwoModelsOfASplitSurveyBecomeOneMap) {
+  if (std::system("colmap help > /dev/null 2>&1") != 0) GTEST_SKIP() << "colmap not installed";
+  const std::string dir =
+      (fs::temp_directory_path() / ("helimap_mb_gap_" + std::to_string(::getpid()))).string();
+  fs::remove_all(dir);
+  auto o = sim::SceneOptions::FromPreset("small", sim::TerrainType::kRich, /*seed=*/1);
+  ASSERT_TRUE(o.ok()) << o.status().ToString();
+  o->survey.altitude_m = 2.0;
+  o->survey.gap_first_line = 2;
+  o->survey.gap_lines = 3;
+  o->survey.video_fps = 0;
+  o->gps_sigma_horizontal_m = 0.01;
+  o->gps_sigma_vertical_m = 0.02;
+  o->write_rover_images = false;
+  o->write_truth_images = false;
+  ASSERT_TRUE(sim::WriteScene(*o, dir).ok());
+  BuildOptions b = DefaultBuildOptions();
+  b.images_dir = dir + "/aerial/images";
+  b.out_package = dir + "/map.hmap";
+  // RTK altitudes are as good as the positions: no levelling by the models' own ground planes
+  // (--gps-vertical-weight 1), whose tilt over a 2 m wide block of rough terrain is ~0.5 deg.
+  b.georef.vertical_weight = 1.0;
+  auto r = BuildMap(b);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  const MapQuality q = Evaluate(*r, ReadTruthCentres(dir + "/aerial/poses.csv"),
+                                [](const std::string& n) { return n; });
+  std::printf("gap: mapper models %d, merged %d, %d/%d registered, centres %.4f m RMS, %.3f px\n",
+              r->num_models, r->completion.merged, q.registered, q.offered, q.centre_rms_m,
+              r->mean_reprojection_error_px);
+  EXPECT_GE(r->num_models, 2) << "the gap no longer splits the mapper: the test needs a wider one";
+  EXPECT_TRUE(r->completion.merged);
+  EXPECT_EQ(q.registered, q.offered);
+  EXPECT_TRUE(r->complete);
+  EXPECT_LT(q.centre_rms_m, 0.02);
+  EXPECT_LT(r->mean_reprojection_error_px, 1.0);
+  if (!std::getenv("HELIMAP_KEEP_TEST_OUTPUT")) fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace helimap::mapbuilder
