@@ -12,6 +12,7 @@
 #include "colmap_io/database.h"
 #include "colmap_io/model.h"
 #include "tests/colmap_io/test_util.h"
+#include "tests/skip_or_fail.h"
 
 namespace helimap::colmap {
 namespace {
@@ -41,8 +42,9 @@ class ColmapDatabaseCompat : public ::testing::Test {
   void SetUp() override {
     colmap_ = FindColmap();
     if (colmap_.empty()) {
-      GTEST_SKIP() << "colmap binary not found (PATH or $COLMAP_EXECUTABLE): skipping the "
-                      "database compatibility tests";
+      HELIMAP_SKIP_OR_FAIL(
+          "colmap binary not found (PATH or $COLMAP_EXECUTABLE): skipping the database "
+          "compatibility tests");
     }
   }
   void Run(const std::string& args, const ScratchDir& dir, const std::string& tag) {

@@ -7,6 +7,7 @@
 #include "base/file_util.h"
 #include "colmap_io/model.h"
 #include "tests/colmap_io/test_util.h"
+#include "tests/skip_or_fail.h"
 
 namespace helimap::colmap {
 namespace {
@@ -40,8 +41,9 @@ class ColmapModelConverter : public ::testing::Test {
   void SetUp() override {
     colmap_ = FindColmap();
     if (colmap_.empty()) {
-      GTEST_SKIP() << "colmap binary not found (PATH or $COLMAP_EXECUTABLE): "
-                      "skipping the model_converter round trip";
+      HELIMAP_SKIP_OR_FAIL(
+          "colmap binary not found (PATH or $COLMAP_EXECUTABLE): skipping the model_converter "
+          "round trip");
     }
   }
   // Runs model_converter; returns false (with the log in the failure message) on error.

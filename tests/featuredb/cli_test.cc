@@ -15,6 +15,7 @@
 #include "colmap_io/model.h"
 #include "featuredb/package_writer.h"
 #include "test_package.h"
+#include "tests/skip_or_fail.h"
 
 namespace helimap {
 namespace featuredb {
@@ -170,7 +171,7 @@ TEST_F(FeaturedbCli, ExportColmapTextReadsBack) {
 
   // COLMAP itself accepts the model (when installed).
   if (std::system("command -v colmap >/dev/null 2>&1") != 0) {
-    GTEST_SKIP() << "colmap not installed; skipped model_converter check";
+    HELIMAP_SKIP_OR_FAIL("colmap not installed; skipped model_converter check");
   }
   const std::string bin = (dir_ / "colmap_bin").string();
   fs::create_directories(bin);

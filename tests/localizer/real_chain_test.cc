@@ -21,6 +21,7 @@
 #include "localizer/localizer.h"
 #include "localizer/tracker.h"
 #include "sim/evaluate.h"
+#include "tests/skip_or_fail.h"
 
 namespace helimap {
 namespace localizer {
@@ -81,7 +82,7 @@ class RealChain : public ::testing::Test {
     delete skip_;
   }
   void SetUp() override {
-    if (skip_ != nullptr) GTEST_SKIP() << *skip_;
+    if (skip_ != nullptr) HELIMAP_SKIP_OR_FAIL(*skip_);
   }
 
   static Expected<Localizer> Open(const std::string& map) {

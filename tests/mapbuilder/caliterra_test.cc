@@ -16,6 +16,7 @@
 
 #include "featuredb/package_reader.h"
 #include "mapbuilder/pipeline.h"
+#include "tests/skip_or_fail.h"
 
 namespace helimap::mapbuilder {
 namespace {
@@ -24,9 +25,11 @@ namespace fs = std::filesystem;
 TEST(Caliterra, SeventyFivePhotosGiveAGeoRegisteredMap) {
   const std::string images = "../shared/datasets/caliterra/images";
   if (!fs::is_directory(images)) {
-    GTEST_SKIP() << "the Caliterra data set is not at " << images << " (relative to the repo root)";
+    HELIMAP_SKIP_OR_FAIL("the Caliterra data set is not at " + images +
+                         " (relative to the repo root)");
   }
-  if (std::system("colmap help > /dev/null 2>&1") != 0) GTEST_SKIP() << "colmap not installed";
+  if (std::system("colmap help > /dev/null 2>&1") != 0)
+    HELIMAP_SKIP_OR_FAIL("colmap not installed");
   const std::string dir =
       (fs::temp_directory_path() / ("helimap_mb_caliterra_" + std::to_string(::getpid()))).string();
   fs::remove_all(dir);

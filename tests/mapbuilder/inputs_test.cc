@@ -14,6 +14,7 @@
 #include "mapbuilder/image_input.h"
 #include "mapbuilder/telemetry.h"
 #include "mapbuilder/video_input.h"
+#include "tests/skip_or_fail.h"
 
 namespace helimap::mapbuilder {
 namespace {
@@ -104,7 +105,7 @@ TEST(ImageInput, ExifIntrinsicsAreScaledToDecodedSize) {
 
 TEST(ImageInput, CaliterraExifMatchesItsReadme) {
   const std::string path = "../shared/datasets/caliterra/images/IMG_9354.jpg";
-  if (!fs::exists(path)) GTEST_SKIP() << "caliterra data set not present at " << path;
+  if (!fs::exists(path)) HELIMAP_SKIP_OR_FAIL("caliterra data set not present at " + path);
   auto rec = ProbeImage(path, "IMG_9354.jpg");
   ASSERT_TRUE(rec.ok());
   EXPECT_EQ(rec->width, 1600);

@@ -17,6 +17,7 @@
 #include "featuredb/package_reader.h"
 #include "mapbuilder/feature_cache.h"
 #include "mapbuilder/geo_registration.h"
+#include "tests/skip_or_fail.h"
 
 namespace helimap::mapbuilder {
 namespace {
@@ -151,7 +152,8 @@ Survey RenderSurvey(const std::string& dir, double altitude_m = 5.0, double clim
 }
 
 TEST(Pipeline, SyntheticSurveyEndToEndAndResume) {
-  if (std::system("colmap help > /dev/null 2>&1") != 0) GTEST_SKIP() << "colmap not installed";
+  if (std::system("colmap help > /dev/null 2>&1") != 0)
+    HELIMAP_SKIP_OR_FAIL("colmap not installed");
   const std::string dir = TempDir("survey");
   const Survey truth = RenderSurvey(dir);
   BuildOptions o = DefaultBuildOptions();
@@ -210,7 +212,8 @@ TEST(Pipeline, SyntheticSurveyEndToEndAndResume) {
 // camera centres within the GPS horizontal noise. A free 7-DoF fit to the GPS (the plain fit) tilts
 // the map towards the drifting altitudes and fails these bounds.
 TEST(Pipeline, ClimbingSurveyKeepsTrueHeightsDespiteDriftingGpsAltitude) {
-  if (std::system("colmap help > /dev/null 2>&1") != 0) GTEST_SKIP() << "colmap not installed";
+  if (std::system("colmap help > /dev/null 2>&1") != 0)
+    HELIMAP_SKIP_OR_FAIL("colmap not installed");
   const std::string dir = TempDir("climb");
   const Survey truth = RenderSurvey(dir, /*altitude_m=*/4.0, /*climb_m=*/2.0);
   const geo::Geodetic origin{30.17, -98.09, 300.0};

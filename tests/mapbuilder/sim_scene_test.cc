@@ -19,6 +19,7 @@
 #include "mapbuilder/geo_registration.h"
 #include "mapbuilder/pipeline.h"
 #include "sim/scene.h"
+#include "tests/skip_or_fail.h"
 
 namespace helimap::mapbuilder {
 namespace {
@@ -130,7 +131,7 @@ class SimScene : public ::testing::Test {
     video_path_ = nullptr;
   }
   void SetUp() override {
-    if (!dir_) GTEST_SKIP() << "colmap not installed";
+    if (!dir_) HELIMAP_SKIP_OR_FAIL("colmap not installed");
   }
   static std::string* dir_;
   static std::string* video_path_;

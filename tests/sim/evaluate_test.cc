@@ -9,6 +9,7 @@
 #include <filesystem>
 
 #include "base/file_util.h"
+#include "tests/skip_or_fail.h"
 
 namespace helimap::sim {
 namespace {
@@ -141,7 +142,7 @@ TEST(SimEvaluate, BadInputIsAClearError) {
 
 TEST(SimEvaluate, CliPrintsFiguresAndWritesPlot) {
   const char* bin = std::getenv("HELIMAP_BIN_DIR");
-  if (bin == nullptr) GTEST_SKIP() << "HELIMAP_BIN_DIR not set (run through ctest)";
+  if (bin == nullptr) HELIMAP_SKIP_OR_FAIL("HELIMAP_BIN_DIR not set (run through ctest)");
   const std::string dir = MakeTruth();
   ASSERT_TRUE(WriteFileAtomically(dir + "/est.csv", "name_or_step,x_m,y_m\n0,0,0.3\n1,1,0\n").ok());
   const std::string cmd = std::string(bin) + "/evaluate --truth " + dir + " --estimate " + dir +

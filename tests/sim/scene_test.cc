@@ -16,6 +16,7 @@
 #include "base/file_util.h"
 #include "sim/evaluate.h"
 #include "sim/noise.h"
+#include "tests/skip_or_fail.h"
 
 namespace helimap::sim {
 namespace {
@@ -194,7 +195,7 @@ TEST(SimScene, VideoIsH264AtTheRequestedQuality) {
   }
   ASSERT_GT(rendered.size(), 5u);
   if (std::system("ffmpeg -version > /dev/null 2>&1") != 0) {
-    GTEST_SKIP() << "no ffmpeg: the video is encoded by OpenCV at a fixed quality";
+    HELIMAP_SKIP_OR_FAIL("no ffmpeg: the video is encoded by OpenCV at a fixed quality");
   }
   // A lower CRF keeps more of the frames, in a larger file; scene.json records the settings.
   std::map<int, double> psnr, bpp;

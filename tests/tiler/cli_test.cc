@@ -8,6 +8,7 @@
 #include "base/file_util.h"
 #include "featuredb/package_reader.h"
 #include "featuredb/package_writer.h"
+#include "tests/skip_or_fail.h"
 #include "tests/tiler/synthetic_map.h"
 #include "tiler/tiler.h"
 
@@ -31,7 +32,7 @@ int RunTiler(const std::string& args, std::string* out) {
 }
 
 TEST(TilerCli, BuildAndExtractWritePackagesThatVerify) {
-  if (!PathExists(Bin())) GTEST_SKIP() << Bin() << " not built";
+  if (!PathExists(Bin())) HELIMAP_SKIP_OR_FAIL(Bin() + " not built");
   const std::string dir = ::testing::TempDir() + "/tiler_cli_" + std::to_string(getpid());
   ASSERT_TRUE(CreateDirectories(dir).ok());
   testing::SyntheticMapOptions so;
