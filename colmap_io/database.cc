@@ -611,13 +611,21 @@ Status ReadMatrixColumns(sqlite3_stmt* s, int first_col, const std::string& wher
     return Status::Corruption(where + ": rows " + std::to_string(r) + " / cols " +
                               std::to_string(c) + " out of range");
   }
-  const uint64_t expected = static_cast<uint64_t>(r) * static_cast<uint64_t>(c) * sizeof(T);
   const int bytes = sqlite3_column_bytes(s, first_col + 2);
   const void* blob = sqlite3_column_blob(s, first_col + 2);
-  if (bytes < 0 || static_cast<uint64_t>(bytes) != expected) {
+  // rows x cols x sizeof(T) in uint64 wraps for large counts (2^31 x 2^31 x 4 = 2^64 is 0, which
+  // a zero-length blob would "match"), so the product is checked against the blob's real size by
+  // division before it is formed.
+  const uint64_t blob_bytes = bytes < 0 ? 0 : static_cast<uint64_t>(bytes);
+  const uint64_t ur = static_cast<uint64_t>(r), uc = static_cast<uint64_t>(c);
+  const bool fits = ur == 0 || uc == 0 || (uc <= blob_bytes / sizeof(T) / ur);
+  if (bytes < 0 || !fits || ur * uc * sizeof(T) != blob_bytes) {
+    const std::string needs =
+        fits ? std::to_string(ur * uc * sizeof(T)) : "more than the blob holds";
     return Status::Corruption(where + ": data blob has " + std::to_string(bytes) +
                               " bytes, rows x cols = " + std::to_string(r) + " x " +
-                              std::to_string(c) + " needs " + std::to_string(expected));
+                              std::to_string(c) + " of " + std::to_string(sizeof(T)) +
+                              " bytes needs " + needs);
   }
   *rows = static_cast<uint32_t>(r);
   *cols = static_cast<uint32_t>(c);

@@ -400,5 +400,67 @@ TEST(ColmapDatabase, CorruptRowsAreReportedWithTable) {
   }
 }
 
+// rows x cols x sizeof(element) wraps in 64 bits for large counts: 2^31 x 2^31 x 4 bytes is 2^64,
+// i.e. 0, which an empty blob matched before the product was checked against the blob's size by
+// division (the reader then tried to allocate 2^62 floats). Each case must be a Corruption error
+// naming the file, the table and the image (or pair).
+TEST(ColmapDatabase, HugeRowsAndColsAreCheckedAgainstTheBlobSize) {
+  ScratchDir dir("db_huge");
+  const std::string path = dir / "database.db";
+  {
+    auto db = Database::Create(path);
+    ASSERT_TRUE(db.ok());
+    const uint32_t cam = *db->AddCamera(OpenCvCamera());
+    DatabaseImage im;
+    im.camera_id = cam;
+    for (const char* name : {"a.png", "b.png", "c.png"}) {
+      im.name = name;
+      ASSERT_TRUE(db->AddImage(im).ok());
+    }
+    ASSERT_TRUE(db->WriteKeypoints(3, KeypointMatrix{4, 2, std::vector<float>(8, 1.f)}).ok());
+    ASSERT_TRUE(db->WriteDescriptors(3, DescriptorMatrix{4, 128, std::vector<uint8_t>(512)}).ok());
+    ASSERT_TRUE(db->WriteMatches(2, 3, {{0, 0}}).ok());
+    TwoViewGeometry g;
+    g.inlier_matches = {{0, 0}};
+    ASSERT_TRUE(db->WriteTwoViewGeometry(2, 3, g).ok());
+  }
+  struct Case {
+    std::string sql;
+    std::function<Status(const Database&)> read;
+    std::string expect;
+  };
+  const std::string k2_31 = "2147483648", k2_32m1 = "4294967295";
+  const std::vector<Case> cases = {
+      {"UPDATE keypoints SET rows=" + k2_31 + ", cols=" + k2_31 + ", data=zeroblob(0)",
+       [](const Database& d) { return d.ReadKeypoints(3).status(); },
+       "table keypoints: image_id 3"},
+      {"UPDATE keypoints SET rows=" + k2_32m1 + ", cols=" + k2_32m1 + ", data=zeroblob(32)",
+       [](const Database& d) { return d.ReadKeypoints(3).status(); },
+       "table keypoints: image_id 3"},
+      {"UPDATE keypoints SET rows=1073741824, cols=4, data=zeroblob(0)",  // 2^34 bytes.
+       [](const Database& d) { return d.ReadKeypoints(3).status(); }, "more than the blob holds"},
+      {"UPDATE descriptors SET rows=" + k2_32m1 + ", cols=" + k2_32m1 + ", data=zeroblob(1)",
+       [](const Database& d) { return d.ReadDescriptors(3).status(); },
+       "table descriptors: image_id 3"},
+      {"UPDATE matches SET rows=" + k2_31 + ", cols=" + k2_31 + ", data=zeroblob(0)",
+       [](const Database& d) { return d.ReadMatches(2, 3).status(); },
+       "table matches: pair (2, 3)"},
+      {"UPDATE two_view_geometries SET rows=" + k2_31 + ", cols=" + k2_31 + ", data=zeroblob(0)",
+       [](const Database& d) { return d.ReadTwoViewGeometry(3, 2).status(); },
+       "table two_view_geometries: pair (3, 2)"},
+  };
+  const std::string pristine = *ReadFileToString(path);
+  for (const Case& c : cases) {
+    ASSERT_TRUE(WriteFileAtomically(path, pristine).ok());
+    RawSql(path, c.sql);
+    auto db = Database::Open(path, /*read_only=*/true);
+    ASSERT_TRUE(db.ok()) << db.status().ToString();
+    const Status s = c.read(*db);
+    EXPECT_EQ(s.code(), StatusCode::kCorruption) << c.sql << " -> " << s.ToString();
+    EXPECT_NE(s.message().find(c.expect), std::string::npos) << c.sql << " -> " << s.message();
+    EXPECT_NE(s.message().find(path), std::string::npos) << s.message();
+  }
+}
+
 }  // namespace
 }  // namespace helimap::colmap
