@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <functional>
+#include <limits>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -42,6 +43,18 @@ bool ParseDouble(const std::string& s, double* v) {
   char* end = nullptr;
   *v = std::strtod(s.c_str(), &end);
   return end == s.c_str() + s.size() && std::isfinite(*v);
+}
+
+// A step number: a finite integer-valued double within int's range (casting one outside it is
+// undefined behaviour).
+bool ParseStep(const std::string& s, int* step) {
+  double v = 0.0;
+  if (!ParseDouble(s, &v) || v != std::floor(v) || v < std::numeric_limits<int>::min() ||
+      v > std::numeric_limits<int>::max()) {
+    return false;
+  }
+  *step = static_cast<int>(v);
+  return true;
 }
 
 bool IsInteger(const std::string& s) {
@@ -200,13 +213,11 @@ Expected<GroundTruth> ReadGroundTruth(const std::string& dir) {
                                     ": header must be step,time_s,x_m,y_m,z_m,heading_rad,slip");
         }
         TruthFrame t;
-        double step = 0;
-        if (!ParseDouble(f[cs], &step) || !ParseDouble(f[cx], &t.x_m) ||
+        if (!ParseStep(f[cs], &t.step) || !ParseDouble(f[cx], &t.x_m) ||
             !ParseDouble(f[cy], &t.y_m) || !ParseDouble(f[cz], &t.z_m) ||
             !ParseDouble(f[ch], &t.heading_rad)) {
           return Status::Corruption(path_csv + ":" + std::to_string(line) + ": bad number");
         }
-        t.step = static_cast<int>(step);
         truth.rover.push_back(t);
         return Status::Ok();
       }));
@@ -405,6 +416,10 @@ std::string EvaluationToText(const EvaluationResult& r) {
 
 Expected<std::vector<Particle>> ReadParticles(const std::string& path) {
   HELIMAP_ASSIGN_OR_RETURN(std::string text, ReadFileToString(path));
+  return ParseParticles(text, path);
+}
+
+Expected<std::vector<Particle>> ParseParticles(const std::string& text, const std::string& path) {
   std::vector<std::string> header;
   std::vector<Particle> out;
   HELIMAP_RETURN_IF_ERROR(
@@ -414,12 +429,10 @@ Expected<std::vector<Particle>> ReadParticles(const std::string& path) {
         if (cs < 0 || cx < 0 || cy < 0)
           return Status::Corruption(path + ": header must be step,x_m,y_m[,weight]");
         Particle p;
-        double step = 0;
-        if (!ParseDouble(f[cs], &step) || !ParseDouble(f[cx], &p.x_m) ||
+        if (!ParseStep(f[cs], &p.step) || !ParseDouble(f[cx], &p.x_m) ||
             !ParseDouble(f[cy], &p.y_m) || (cw >= 0 && !ParseDouble(f[cw], &p.weight))) {
           return Status::Corruption(path + ":" + std::to_string(line) + ": bad number");
         }
-        p.step = static_cast<int>(step);
         out.push_back(p);
         return Status::Ok();
       }));

@@ -142,6 +142,8 @@ struct Particle {
   double x_m = 0, y_m = 0, weight = 1.0;
 };
 Expected<std::vector<Particle>> ReadParticles(const std::string& path);
+// ReadParticles() on text already read; `origin` names the file in errors.
+Expected<std::vector<Particle>> ParseParticles(const std::string& text, const std::string& origin);
 
 // Draws the truth path (green), the estimate (red; converged updates as filled dots) and, if given,
 // the particles of the last step present in `particles` (blue) over the scene's truth orthophoto

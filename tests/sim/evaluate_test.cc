@@ -140,6 +140,17 @@ TEST(SimEvaluate, BadInputIsAClearError) {
   fs::remove_all(dir);
 }
 
+// Step numbers outside int's range (or not integers) are errors naming the line, not an
+// undefined double-to-int conversion.
+TEST(SimEvaluate, StepNumbersAreRangeChecked) {
+  ASSERT_TRUE(ParseParticles("step,x_m,y_m,weight\n3,0,0,1\n", "p.csv").ok());
+  for (const char* step : {"1e300", "-1e300", "2147483648", "0.5"}) {
+    auto p = ParseParticles(std::string("step,x_m,y_m\n") + step + ",0,0\n", "p.csv");
+    ASSERT_FALSE(p.ok()) << step;
+    EXPECT_NE(p.status().message().find("p.csv:2"), std::string::npos) << p.status().message();
+  }
+}
+
 TEST(SimEvaluate, CliPrintsFiguresAndWritesPlot) {
   const char* bin = std::getenv("HELIMAP_BIN_DIR");
   if (bin == nullptr) HELIMAP_SKIP_OR_FAIL("HELIMAP_BIN_DIR not set (run through ctest)");
