@@ -9,7 +9,10 @@
 #include <algorithm>
 #include <cmath>
 #include <complex>
+#include <limits>
 #include <random>
+
+#include "base/random.h"
 
 namespace helimap {
 namespace geo {
@@ -232,8 +235,12 @@ Expected<Sim3RobustResult> EstimateSim3Robust(const std::vector<Eigen::Vector3d>
 
   Sim3 best;
   int best_count = -1;
+  if (n > std::numeric_limits<uint32_t>::max()) {
+    return Status::InvalidArgument("Sim3: too many correspondences");
+  }
   std::mt19937 rng(options.seed);
-  std::uniform_int_distribution<size_t> pick(0, n - 1);
+  // Not std::uniform_int_distribution, whose numbers differ between standard libraries.
+  auto pick = [&rng, n]() -> size_t { return UniformIndex(&rng, static_cast<uint32_t>(n)); };
   int iterations_needed = options.max_iterations;
   const bool horizontal = src_up != nullptr && src_up->norm() > 0.0;
   if (horizontal) {
@@ -255,7 +262,7 @@ Expected<Sim3RobustResult> EstimateSim3Robust(const std::vector<Eigen::Vector3d>
       return count;
     };
     for (int it = 0; it < options.max_iterations && it < iterations_needed; ++it) {
-      const size_t i0 = pick(rng), i1 = pick(rng);
+      const size_t i0 = pick(), i1 = pick();
       if (i0 == i1) continue;
       const std::complex<double> s0(lsrc[i0].x(), lsrc[i0].y()), s1(lsrc[i1].x(), lsrc[i1].y());
       const std::complex<double> d0(dst[i0].x(), dst[i0].y()), d1(dst[i1].x(), dst[i1].y());
@@ -294,7 +301,7 @@ Expected<Sim3RobustResult> EstimateSim3Robust(const std::vector<Eigen::Vector3d>
     }
   } else {
     for (int it = 0; it < options.max_iterations && it < iterations_needed; ++it) {
-      size_t i0 = pick(rng), i1 = pick(rng), i2 = pick(rng);
+      size_t i0 = pick(), i1 = pick(), i2 = pick();
       if (n == 3) {
         i0 = 0;
         i1 = 1;
