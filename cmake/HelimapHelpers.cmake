@@ -5,8 +5,11 @@ if(HELIMAP_WERROR)
   list(APPEND HELIMAP_WARNINGS -Werror)
 endif()
 
+# _GLIBCXX_ASSERTIONS bounds-checks std::vector::operator[] and friends: ASan misses an index past
+# size() that is still within capacity().
 if(HELIMAP_SANITIZE)
-  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined
+    -D_GLIBCXX_ASSERTIONS)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
@@ -16,7 +19,10 @@ if(HELIMAP_FUZZ)
   if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
     message(FATAL_ERROR "HELIMAP_FUZZ=ON needs clang: CC=clang CXX=clang++ cmake ...")
   endif()
-  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer)
+  # -fno-sanitize-recover: a UBSan report aborts, so that libFuzzer records it as a crash instead
+  # of printing it and going on.
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer
+    -fno-sanitize-recover=undefined -D_GLIBCXX_ASSERTIONS)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
@@ -67,7 +73,10 @@ function(helimap_add_test component name)
 endfunction()
 
 # helimap_add_fuzzer(NAME SRCS f.cc DEPS lib): a libFuzzer target, built only with HELIMAP_FUZZ=ON
-# and clang. See docs/fuzzing.md.
+# and clang. With a seed corpus in tests/fuzz_corpus/NAME it is also a CTest test, fuzz/NAME
+# (label "fuzz"), that runs it for HELIMAP_FUZZ_SECONDS from those seeds and fails on any finding
+# (scripts/run_fuzzer.sh). See docs/fuzzing.md.
+set(HELIMAP_FUZZ_SECONDS 20 CACHE STRING "Seconds each fuzz/<target> CTest test fuzzes")
 function(helimap_add_fuzzer name)
   cmake_parse_arguments(ARG "" "" "SRCS;DEPS" ${ARGN})
   if(NOT HELIMAP_FUZZ)
@@ -78,4 +87,12 @@ function(helimap_add_fuzzer name)
   target_compile_options(${name} PRIVATE -fsanitize=fuzzer,address,undefined)
   target_link_options(${name} PRIVATE -fsanitize=fuzzer,address,undefined)
   set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/fuzz)
+  set(seeds ${PROJECT_SOURCE_DIR}/tests/fuzz_corpus/${name})
+  if(EXISTS ${seeds} AND HELIMAP_BUILD_TESTS)
+    add_test(NAME fuzz/${name}
+      COMMAND ${PROJECT_SOURCE_DIR}/scripts/run_fuzzer.sh $<TARGET_FILE:${name}> ${seeds}
+        ${PROJECT_BINARY_DIR}/fuzz/run/${name} ${HELIMAP_FUZZ_SECONDS})
+    math(EXPR timeout "${HELIMAP_FUZZ_SECONDS} + 120")
+    set_tests_properties(fuzz/${name} PROPERTIES LABELS fuzz TIMEOUT ${timeout})
+  endif()
 endfunction()

@@ -153,6 +153,10 @@ std::string CameraModelName(int model_id) {
 
 Expected<CameraIntrinsics> ReadCamerasJson(const std::string& path) {
   HELIMAP_ASSIGN_OR_RETURN(const std::string text, ReadFileToString(path));
+  return ParseCamerasJson(text, path);
+}
+
+Expected<CameraIntrinsics> ParseCamerasJson(const std::string& text, const std::string& path) {
   nlohmann::json j;
   try {
     j = nlohmann::json::parse(text);

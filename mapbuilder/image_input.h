@@ -41,6 +41,9 @@ std::string CameraModelName(int model_id);
 // Reads a `cameras.json` of the project's form {"model":..,"width":..,"height":..,"params":[..]}.
 // Errors name the file and the problem (unknown model, wrong parameter count, ...).
 Expected<CameraIntrinsics> ReadCamerasJson(const std::string& path);
+// ReadCamerasJson() on text already read; `origin` (the path) prefixes the errors and becomes
+// CameraIntrinsics::source.
+Expected<CameraIntrinsics> ParseCamerasJson(const std::string& text, const std::string& origin);
 
 // Rescales intrinsics to a new image size (focal lengths and principal point scale with the
 // size; distortion coefficients are dimensionless and stay).

@@ -14,3 +14,10 @@ endif()
 helimap_add_fuzzer(fuzz_colmap_model
   SRCS fuzz_colmap_model.cc ${PROJECT_SOURCE_DIR}/colmap_io/model.cc
   DEPS helimap_base)
+# The database reader against rows a corrupt database can hold (docs/fuzzing.md).
+if(NOT HELIMAP_ROVER_ONLY)
+  helimap_add_fuzzer(fuzz_colmap_database
+    SRCS fuzz_colmap_database.cc ${PROJECT_SOURCE_DIR}/colmap_io/database.cc
+      ${PROJECT_SOURCE_DIR}/colmap_io/model.cc
+    DEPS helimap_base SQLite::SQLite3)
+endif()

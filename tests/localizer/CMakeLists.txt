@@ -27,3 +27,9 @@ if(TARGET helimap_localizer_io)
     add_dependencies(localizer_real_chain localizer simulate mapbuilder tiler evaluate featuredb)
   endif()
 endif()
+# cameras.json / mount.json readers, compiled into the fuzzer with only what they need
+# (docs/fuzzing.md).
+helimap_add_fuzzer(fuzz_localizer_io
+  SRCS fuzz_localizer_io.cc ${PROJECT_SOURCE_DIR}/localizer/io.cc
+    ${PROJECT_SOURCE_DIR}/localizer/geometry.cc
+  DEPS helimap_base ${OpenCV_LIBS} Eigen3::Eigen nlohmann_json::nlohmann_json)

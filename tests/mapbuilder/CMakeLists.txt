@@ -21,3 +21,9 @@ if(HELIMAP_MAPBUILDER_PIPELINE AND TARGET helimap_sim)
   helimap_add_test(mapbuilder sim_scene SRCS sim_scene_test.cc DEPS helimap_mapbuilder helimap_sim
     TIMEOUT 900)
 endif()
+# The telemetry and cameras.json parsers, compiled into the fuzzer with only what they need
+# (docs/fuzzing.md).
+helimap_add_fuzzer(fuzz_mapbuilder_inputs
+  SRCS fuzz_mapbuilder_inputs.cc ${PROJECT_SOURCE_DIR}/mapbuilder/telemetry.cc
+    ${PROJECT_SOURCE_DIR}/mapbuilder/image_input.cc
+  DEPS helimap_base OpenImageIO::OpenImageIO ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
