@@ -105,9 +105,13 @@ TEST_F(RealChain, SequenceOnTiledMapConvergesAndEvaluates) {
                           "/track.csv --particles 2000";
   ASSERT_EQ(RunTool(cmd, d + "/sequence.log"), 0) << cmd;
   ASSERT_EQ(RunTool(Bin("evaluate") + " --truth " + s + " --estimate " + d + "/track.csv --map " +
-                        d + "/tiled.hmap --json > " + d + "/eval.json 2>" + d + "/eval.err; true",
+                        d + "/tiled.hmap --json > " + d + "/eval.json 2>" + d + "/eval.err",
                     d + "/eval.log"),
-            0);
+            0)
+      << "evaluate failed; its stderr: " << [&] {
+           auto err = ReadFileToString(d + "/eval.err");
+           return err.ok() ? *err : err.status().ToString();
+         }();
   auto text = ReadFileToString(d + "/eval.json");
   ASSERT_TRUE(text.ok()) << text.status().ToString();
   const nlohmann::json j = nlohmann::json::parse(*text, nullptr, /*allow_exceptions=*/false);
