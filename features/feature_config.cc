@@ -276,8 +276,10 @@ Expected<FeatureExtractor::Options> FromFeatureConfig(const featuredb::FeatureCo
       continue;
     }
     const auto& fields = Fields();
+    // A lambda may not capture a structured binding before C++20 (clang rejects it).
+    const std::string& name = key;
     const auto it =
-        std::find_if(fields.begin(), fields.end(), [&](const Field& f) { return key == f.key; });
+        std::find_if(fields.begin(), fields.end(), [&](const Field& f) { return name == f.key; });
     if (it == fields.end()) {
       return Status::InvalidArgument("feature config parameter '" + key + "' is not known");
     }
