@@ -18,6 +18,7 @@
 #include "featuredb/package_reader.h"
 #include "mapbuilder/feature_cache.h"
 #include "mapbuilder/geo_registration.h"
+#include "tests/skip_or_fail.h"
 
 namespace helimap::mapbuilder {
 namespace {
@@ -152,7 +153,8 @@ Survey RenderSurvey(const std::string& dir, double altitude_m = 5.0, double clim
 }
 
 TEST(Pipeline, SyntheticSurveyEndToEndAndResume) {
-  if (std::system("colmap help > /dev/null 2>&1") != 0) GTEST_SKIP() << "colmap not installed";
+  if (std::system("colmap help > /dev/null 2>&1") != 0)
+    HELIMAP_SKIP_OR_FAIL("colmap not installed");
   const std::string dir = TempDir("survey");
   const Survey truth = RenderSurvey(dir);
   BuildOptions o = DefaultBuildOptions();
@@ -211,7 +213,8 @@ TEST(Pipeline, SyntheticSurveyEndToEndAndResume) {
 // camera centres within the GPS horizontal noise. A free 7-DoF fit to the GPS (the plain fit) tilts
 // the map towards the drifting altitudes and fails these bounds.
 TEST(Pipeline, ClimbingSurveyKeepsTrueHeightsDespiteDriftingGpsAltitude) {
-  if (std::system("colmap help > /dev/null 2>&1") != 0) GTEST_SKIP() << "colmap not installed";
+  if (std::system("colmap help > /dev/null 2>&1") != 0)
+    HELIMAP_SKIP_OR_FAIL("colmap not installed");
   const std::string dir = TempDir("climb");
   const Survey truth = RenderSurvey(dir, /*altitude_m=*/4.0, /*climb_m=*/2.0);
   const geo::Geodetic origin{30.17, -98.09, 300.0};
@@ -288,7 +291,8 @@ namespace {
 // map cannot hold them. The build must name both with their reason, and --min-registered decides
 // visibly: 1.0 fails (exit 3) and writes only <out>.incomplete.hmap; 0.8 accepts the same map.
 TEST(Pipeline, ImagesLeftOutAreNamedAndMinRegisteredFailsTheBuild) {
-  if (std::system("colmap help > /dev/null 2>&1") != 0) GTEST_SKIP() << "colmap not installed";
+  if (std::system("colmap help > /dev/null 2>&1") != 0)
+    HELIMAP_SKIP_OR_FAIL("colmap not installed");
   const char* bin = std::getenv("HELIMAP_BIN_DIR");
   ASSERT_NE(bin, nullptr) << "HELIMAP_BIN_DIR is not set (run through ctest)";
   const std::string dir = TempDir("leftout");

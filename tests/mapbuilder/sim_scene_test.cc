@@ -19,6 +19,7 @@
 #include "mapbuilder/geo_registration.h"
 #include "mapbuilder/pipeline.h"
 #include "sim/scene.h"
+#include "tests/skip_or_fail.h"
 
 namespace helimap::mapbuilder {
 namespace {
@@ -130,7 +131,7 @@ class SimScene : public ::testing::Test {
     video_path_ = nullptr;
   }
   void SetUp() override {
-    if (!dir_) GTEST_SKIP() << "colmap not installed";
+    if (!dir_) HELIMAP_SKIP_OR_FAIL("colmap not installed");
   }
   static std::string* dir_;
   static std::string* video_path_;
@@ -229,9 +230,11 @@ namespace {
 // no longer overlap) splits COLMAP's mapper into two models. With an RTK-class GPS (1 cm
 // horizontal, 2 cm vertical) the build places both by their GPS, merges them, and the one map's
 // camera centres are within 2 cm of the truth. Measured (seed 1): 2 models of 24 images, 48/48
-// in one map, centres 0.9 cm RMS.
+// in one map, centres 0.33 cm RMS (2.8 cm when each model is levelled by its own ground plane,
+// the default for consumer GPS altitudes).
 TEST(SimSceneGap, TwoModelsOfASplitSurveyBecomeOneMap) {
-  if (std::system("colmap help > /dev/null 2>&1") != 0) GTEST_SKIP() << "colmap not installed";
+  if (std::system("colmap help > /dev/null 2>&1") != 0)
+    HELIMAP_SKIP_OR_FAIL("colmap not installed");
   const std::string dir =
       (fs::temp_directory_path() / ("helimap_mb_gap_" + std::to_string(::getpid()))).string();
   fs::remove_all(dir);
