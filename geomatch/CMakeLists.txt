@@ -11,7 +11,7 @@ helimap_add_library(helimap_tracking
 
 if(TARGET helimap_featuredb)
   helimap_add_library(helimap_orbital_check
-    SRCS graph_match.cc icp2d.cc orbital_check.cc check_orbital_command.cc
+    SRCS graph_match.cc icp2d.cc orbital_check.cc orbital_report.cc check_orbital_command.cc
     DEPS helimap_tracking helimap_featuredb Eigen3::Eigen ${OpenCV_LIBS}
     PRIVATE_DEPS nlohmann_json::nlohmann_json)
   helimap_add_executable(geomatch SRCS geomatch_main.cc DEPS helimap_tracking helimap_orbital_check)

@@ -15,10 +15,19 @@ namespace {
 
 constexpr char kProgram[] = "check-orbital";
 
-Status Run(int argc, const char* const* argv) {
-  ArgParser args(kProgram,
-                 "Checks a map package against an orbital image region by region (MST + shared "
-                 "edges), refines failing regions by robust ICP and writes the corrected package.");
+// Sets *exit_code to 0 (the map passed) or kCheckOrbitalUnverified.
+Status Run(int argc, const char* const* argv, int* exit_code) {
+  ArgParser args(
+      kProgram,
+      "Checks a map package against an orbital image region by region (MST + shared edges), "
+      "refines failing regions by robust ICP, keeps a correction only where the corrected region "
+      "passes, applies the main group of agreeing corrections as one similarity to the whole "
+      "map (rigidly; --piecewise: one similarity per group) and writes the corrected package.\n"
+      "Exit status: 0 = every scored region passes on the map as written; 3 = the map was "
+      "checked (and written with --out) but some region does not pass, or none could be scored "
+      "(unverified); 2 = bad arguments; 1 = other errors. The last line of the report says "
+      "whether the map was corrected and improved (more regions pass, none lost): use the "
+      "corrected package only then.");
   args.AddPositional("PKG", "the map package (.hmap)");
   args.AddOption("orbital", "the orbital image", "", true);
   args.AddOption("georef", "geo-reference JSON of the orbital image (default: beside it)");
@@ -30,7 +39,12 @@ Status Run(int argc, const char* const* argv) {
   args.AddOption("tolerance", "edge end-point tolerance, orbital pixels", "2");
   args.AddOption("detector", "sift|surf", "sift");
   args.AddFlag("no-refine", "score only, do not correct");
+  args.AddFlag("piecewise",
+               "correct disagreeing groups of regions separately (a drifted segment; changes the "
+               "map's shape) when every scored region then passes; default: one similarity, "
+               "applied to the whole map");
   args.AddOption("out", "write the corrected package here (atomically)");
+  args.AddOption("report", "write the report as JSON here (verdict, corrected, improved, regions)");
   HELIMAP_RETURN_IF_ERROR(args.Parse(argc, argv));
   if (args.help_requested()) {
     std::cout << args.Help();
@@ -55,6 +69,7 @@ Status Run(int argc, const char* const* argv) {
     return Status::InvalidArgument("--detector must be sift|surf");
   }
   o.refine = !args.Flag("no-refine");
+  o.piecewise = args.Flag("piecewise");
   HELIMAP_RETURN_IF_ERROR(o.Check());
 
   const std::string orbital_path = args.Get("orbital");
@@ -111,15 +126,22 @@ Status Run(int argc, const char* const* argv) {
       CheckOrbital(&package, orbital, georef, o, ortho ? &*ortho : nullptr);
   if (!report.ok()) return report.status().WithContext(pkg_path);
   std::cout << FormatReport(*report);
+  if (args.Has("report")) {
+    HELIMAP_RETURN_IF_ERROR(WriteFileAtomically(args.Get("report"), ReportToJson(*report)));
+  }
   if (args.Has("out")) {
     featuredb::WriteOptions wo;
     wo.fresh_package_id = true;
-    package.metadata.extra.emplace_back("orbital_check",
-                                        std::to_string(report->num_refined) + " regions refined");
+    package.metadata.extra.emplace_back(
+        "orbital_check",
+        std::string(report->verdict == MapVerdict::kPassed ? "passed" : "unverified") + ", " +
+            std::to_string(report->num_passed) + " of " + std::to_string(report->num_scored) +
+            " scored regions pass, " + std::to_string(report->num_refined) + " refined");
     HELIMAP_ASSIGN_OR_RETURN(featuredb::WriteSummary ws,
                              featuredb::WritePackage(package, args.Get("out"), wo));
     std::cout << "wrote " << args.Get("out") << " (" << ws.file_size << " bytes)\n";
   }
+  *exit_code = report->verdict == MapVerdict::kPassed ? 0 : kCheckOrbitalUnverified;
   return Status::Ok();
 }
 
@@ -127,9 +149,10 @@ Status Run(int argc, const char* const* argv) {
 
 int RunCheckOrbitalCommand(int argc, const char* const* argv) {
   return RunCli(kProgram, [&]() {
-    const Status s = Run(argc, argv);
+    int exit_code = 0;
+    const Status s = Run(argc, argv, &exit_code);
     if (!s.ok()) return ExitWithError(kProgram, s);
-    return 0;
+    return exit_code;
   });
 }
 

@@ -17,25 +17,35 @@
 //      count, both minimum spanning trees are built and scored by the fraction of shared edges
 //      (graph_match.h) under the map's current alignment; positions are orbital pixels and the
 //      tolerance is edge_tolerance_px orbital pixels (i.e. tied to the orbital GSD).
-//   4. Below the threshold, the region is refined: robust ICP (icp2d.h) of map-view feature
-//      positions onto orbital feature positions, started both from a similarity fitted to
-//      descriptor matches (ratio test, RANSAC, cv::estimateAffinePartial2D) and from the last
-//      accepted correction; the start that raises the score most wins. The correction (a 2-D
-//      similarity in the map frame, heights scaled about the region's mean height) is applied to
-//      the poses and landmarks of every region since the last region that passed or was refined
-//      (the paper's "since the last executed orbital refinement"), the region's view is re-made
-//      (the orthophoto warped by the correction) and scored again. A refinement that does not
-//      raise the score is undone and reported.
-//   5. Regions the check could not verify on their own evidence (not scored, or failing and not
-//      improved by ICP) and that no correction reached take, point by point, the correction of
-//      the nearest landmark of a verified region (passed, refined, or inside a refined span),
-//      nearest in the map as it was before the check: a piecewise-constant extension of the
-//      verified corrections (a Voronoi partition of the map by verified landmarks). Drift is
-//      spatially coherent, so a strip that the drift pushed past a grid line (too narrow to be
-//      scored) belongs with the region it was pushed out of; taking the nearest verified
-//      correction rather than blending neighbouring corrections keeps a step (the start of a
-//      drifted segment) a step. A region that was scored keeps the propagated correction only
-//      when its score does not fall.
+//   4. Refinement of a failing region: robust ICP (icp2d.h) of map-view feature positions onto
+//      orbital feature positions, started both from a similarity fitted to descriptor matches
+//      (ratio test, RANSAC, cv::estimateAffinePartial2D) and from the last verified correction;
+//      the candidate whose corrected view (the orthophoto warped by it) scores highest is the
+//      region's correction, and it is kept only when that score reaches pass_threshold (the
+//      region is then "corrected"). A region that does not pass keeps its geometry and is
+//      "unverified": no correction of it is applied or propagated (issue 14: an unverified ICP
+//      correction of 0.3 m / 3 deg / 5 % had made a rigid map non-rigid).
+//   5. Consistency: the verified corrections (identity for regions that passed as they were)
+//      are grouped, in visiting order, with the first group whose single least-squares
+//      similarity reproduces every member's correction within agree_tolerance_px (RMS over the
+//      member's landmarks); each group's similarity is re-scored on its members, and a member
+//      that no longer passes under it is left unverified. By default one similarity is applied,
+//      to the whole map (rigidly): that of the main group (most regions; ties: the identity). A
+//      GPS registration error is removed, the map's shape never changes (measured on 20 oracle
+//      cases, tests/geomatch/orbital_noharm; a non-rigid change on partial evidence had moved
+//      cameras away from the truth on 9 of them). With `piecewise`, several groups (a drifted
+//      segment) are applied group by group when afterwards the regions that do not pass hold at
+//      most 10 % of the scored landmarks (else the rigid default is used).
+//   6. Propagation (piecewise, several groups): regions without a verified correction (not scored,
+//   or
+//      unverified) take, point by point, the similarity of the group of the nearest verified
+//      landmark, nearest in the map as it was before the check (a Voronoi partition by verified
+//      landmarks): drift is spatially coherent, so a strip that the drift pushed past a grid line
+//      (too narrow to be scored) belongs with the region it was pushed out of, and a step stays a
+//      step. A region keeps the propagated correction only when it then passes or cannot be scored
+//      at all.
+//   7. Verdict: the map passes when at least one region was scored and every scored region
+//      passes on the map as written; otherwise it is "unverified" (OrbitalCheckReport::verdict).
 // Frames: the orbital image's geo-reference is its world_from_pixel affine (georef.h). When the
 // package is geo-registered (featuredb::GeoFrame has_geo: ENU origin + enu_from_map similarity)
 // and the orbital georef has a geo_origin, map points are taken to the orbital world frame through
@@ -82,13 +92,22 @@ struct OrbitalCheckOptions {
   double landmark_reach_m = 0.5;  // With an orthophoto: view used this near landmarks, m; > 0.
   double min_coverage = 0.4;      // Share of the region the view must cover to be scored.
   bool refine = true;             // Refine failing regions (false: score only).
-  // Extend verified corrections to the regions left without one (step 5 above; needs refine).
+  // Several groups of disagreeing corrections (a drifted segment) are applied group by group,
+  // a non-rigid change, when afterwards regions that do not pass hold <= 10 % of the scored
+  // landmarks (step 6); false (default):
+  // only one similarity, to the whole map, which never changes the map's shape.
+  bool piecewise = false;
+  // With piecewise: extend the groups' corrections to the regions without one (step 6).
   bool propagate = true;
   double ransac_threshold_px = 3.0;  // Initial-alignment RANSAC threshold, orbital pixels; > 0.
   int min_ransac_inliers = 6;        // Fewer: start ICP from the identity; >= 3.
   IcpOptions icp = DefaultIcp();     // Robust ICP, in orbital pixels.
   // Reject a refinement whose translation exceeds this, metres (a wrong association); > 0.
   double max_correction_m = 5.0;
+  // Two verified corrections agree (one similarity serves both) when it moves each region's
+  // landmarks within this RMS of where the region's own correction puts them, orbital pixels;
+  // > 0. About the edge tolerance: corrections that each pass lie within ~2 px of the truth.
+  double agree_tolerance_px = 2.0;
 
   static IcpOptions DefaultIcp() {
     IcpOptions o;
@@ -101,6 +120,17 @@ struct OrbitalCheckOptions {
   Status Check() const;
 };
 
+// What the check concluded about one region.
+enum class RegionStatus {
+  kNotScored,   // Too few landmarks, features or coverage; no evidence either way.
+  kPassed,      // Passed as it was.
+  kCorrected,   // Passes after a correction (its own, verified, or its group's).
+  kPropagated,  // Not scored; took the correction of the nearest verified region.
+  kUnverified,  // Scored and does not pass; its geometry is left as it was (or only moved
+                // rigidly with the whole map).
+};
+const char* RegionStatusName(RegionStatus s);  // "not_scored", "passed", ...
+
 // The outcome for one region.
 struct RegionReport {
   int order = 0;                               // Position in the visiting order.
@@ -112,18 +142,22 @@ struct RegionReport {
   int map_features = 0;       // Features of the top-down render inside the coverage.
   int ransac_inliers = 0;     // Descriptor matches consistent with the initial alignment.
   bool scored = false;        // False when skipped (too few landmarks or features).
-  double score_before = 0.0;  // Shared-edge fraction before refinement.
-  double score_after = 0.0;   // After refinement (== score_before when not refined).
-  bool refined = false;       // A correction was applied.
+  double score_before = 0.0;  // Shared-edge fraction of the map as it was.
+  double score_icp = 0.0;     // Best ICP candidate's score (== score_before when not refined).
+  double score_after = 0.0;   // On the map as written (== score_before when unchanged).
+  bool refined = false;       // Its own ICP correction passed (verified).
   bool passed = false;        // Final score >= pass_threshold.
-  Similarity2d correction;    // Applied correction, map frame (metres); identity when none.
-  int regions_corrected = 0;  // Regions the correction was applied to (since the last pass).
-  // Step 5: the region took the corrections of the nearest verified regions (correction holds
-  // the one applied to most of its landmarks); counts of the points moved.
+  RegionStatus status = RegionStatus::kNotScored;
+  int group = -1;  // Index into OrbitalCheckReport::groups for verified regions.
+  // The correction applied to the region, map frame (metres); identity when none.
+  Similarity2d correction;
+  int regions_corrected = 0;  // 1 when refined (kept for the report's format).
+  // The region took the correction of the nearest verified regions (correction holds the one
+  // applied to most of its landmarks), or moved with the whole map; counts of the points moved.
   bool propagated = false;
   int propagated_landmarks = 0;
   int propagated_images = 0;
-  std::string note;  // Why a region was skipped or a refinement rejected.
+  std::string note;  // Why a region was skipped, unverified or a correction not kept.
 };
 
 // How the package's map frame relates to the orbital image's world frame (x/y).
@@ -134,11 +168,33 @@ struct MapToOrbitalFrame {
   double fit_rms_m = 0.0;  // RMS residual of the affine fit over the landmarks, metres.
 };
 
+// Whether the map as written passed the check.
+enum class MapVerdict {
+  kPassed,      // At least one region scored, and every scored region passes.
+  kUnverified,  // Some scored region does not pass, or no region could be scored.
+};
+
 struct OrbitalCheckReport {
   double roi_width_m = 0.0, roi_height_m = 0.0;  // Region size used.
+  double pass_threshold = 0.0;                   // The threshold the verdict used.
   MapToOrbitalFrame frame;                       // Map frame -> orbital world frame used.
   std::vector<RegionReport> regions;             // In visiting order.
+  // A group of verified regions whose corrections agree, and the one similarity applied to them.
+  struct Group {
+    Similarity2d correction;  // Map frame; identity for regions that passed as they were.
+    int num_regions = 0;
+  };
+  std::vector<Group> groups;
+  // How the groups were applied: "none", "rigid" (one similarity, the whole map), "per_group".
+  std::string correction_mode = "none";
   int num_scored = 0, num_passed = 0, num_refined = 0, num_propagated = 0;
+  int num_passed_before = 0;  // Regions passing on the map as it was.
+  int num_unverified = 0;     // Scored regions that do not pass on the map as written.
+  MapVerdict verdict = MapVerdict::kUnverified;
+  bool corrected = false;  // The package was changed.
+  // Changed, more regions pass than before, and none that passed before fails: the corrected
+  // map is the one to use.
+  bool improved = false;
 };
 
 // The map -> orbital world mapping used by CheckOrbital(): when package.geo_frame.has_geo and
@@ -202,7 +258,11 @@ cv::Mat RenderLandmarksTopDown(const featuredb::MapPackage& package,
                                const std::vector<int>& landmark_indices, const MapGeoref& georef,
                                const cv::Rect& window, cv::Mat* coverage);
 
-// One line per region, for the CLI and logs.
+// One line per region and a verdict line, for the CLI and logs.
 std::string FormatReport(const OrbitalCheckReport& report);
+
+// The report as a JSON object (docs/geomatch.md, "Report"): verdict, corrected, improved, the
+// counts, the groups' corrections and one object per region.
+std::string ReportToJson(const OrbitalCheckReport& report);
 
 }  // namespace helimap::geomatch
