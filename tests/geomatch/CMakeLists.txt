@@ -20,3 +20,7 @@ if(TARGET helimap_sim AND TARGET helimap_orbital_check AND TARGET helimap_tiler)
   helimap_add_test(geomatch orbital_mosaic SRCS orbital_mosaic_test.cc
                    DEPS helimap_orbital_check helimap_sim helimap_tiler TIMEOUT 300)
 endif()
+if(TARGET helimap_sim AND TARGET helimap_orbital_check)
+  helimap_add_test(geomatch orbital_noharm SRCS orbital_noharm_test.cc
+                   DEPS helimap_orbital_check helimap_sim TIMEOUT 600)
+endif()

@@ -42,6 +42,7 @@ TEST_P(OrbitalE2eSeeds, UndriftedPassesDriftedIsFoundAndRemoved) {
   ASSERT_TRUE(m.ok()) << m.status().ToString();
   OrbitalCheckOptions o;
   o.roi_width_m = o.roi_height_m = 3.0;
+  o.piecewise = true;  // Segment drift: a non-rigid correction (off by default since issue 14).
 
   featuredb::MapPackage undrifted = m->package;
   auto clean = CheckOrbital(&undrifted, m->flight.orbital, m->flight.georef, o, &m->ortho);
@@ -104,6 +105,7 @@ TEST(OrbitalE2e, WithoutPropagationStripsKeepTheirDrift) {
   ASSERT_TRUE(m.ok()) << m.status().ToString();
   OrbitalCheckOptions o;
   o.roi_width_m = o.roi_height_m = 3.0;
+  o.piecewise = true;  // Segment drift: a non-rigid correction (off by default since issue 14).
   o.propagate = false;
   const featuredb::MapPackage truth = m->package;
   const testing::SegmentDrift drift = testing::MakeSegmentDrift(0.5, 3.5, 3.0, 1.02, 1.0, 0.0);
@@ -196,6 +198,7 @@ TEST(OrbitalE2e, GeoRegisteredPackageWithAnotherOriginIsChecked) {
   };
   OrbitalCheckOptions o;
   o.roi_width_m = o.roi_height_m = 3.0;
+  o.piecewise = true;  // Segment drift: a non-rigid correction (off by default since issue 14).
   const InMapFrame truth_map = to_map_frame(*m);
   {
     featuredb::MapPackage p = truth_map.package;

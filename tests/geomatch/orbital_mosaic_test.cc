@@ -53,6 +53,7 @@ TEST(OrbitalMosaic, TilerMosaicOfDriftedPackageIsCheckedAndCorrected) {
   }
   OrbitalCheckOptions o;
   o.roi_width_m = o.roi_height_m = 3.0;
+  o.piecewise = true;  // Segment drift: a non-rigid correction (off by default since issue 14).
 
   // Undrifted: every region passes, nothing moves.
   const featuredb::MapPackage truth = m->package;

@@ -20,17 +20,16 @@ struct SimMap {
   MapOrthophoto ortho;            // The map's orthophoto, whole terrain, flight sun.
 };
 
-inline Expected<SimMap> MakeSimMap(uint64_t seed, double orbital_gsd_m, double spacing_m, double x0,
-                                   double y0, double x1, double y1) {
-  SimFlightOptions fo;
-  fo.seed = seed;
-  fo.orbital_gsd_m = orbital_gsd_m;
+// The map of the scene of `fo` (preset, terrain, seed, orbital GSD; no video is rendered):
+// landmarks every spacing_m over [x0, x1] x [y0, y1], the map orthophoto at ortho_gsd_m.
+inline Expected<SimMap> MakeSimMap(SimFlightOptions fo, double spacing_m, double x0, double y0,
+                                   double x1, double y1, double ortho_gsd_m = 0.01) {
   fo.video_fps = 0.0;
   SimMap m;
   HELIMAP_ASSIGN_OR_RETURN(m.flight, MakeSimFlight(fo));
   const sim::Terrain& terrain = *m.flight.scene.terrain;
   const sim::SceneOptions& so = m.flight.scene.options;
-  const double gsd = 0.01;
+  const double gsd = ortho_gsd_m;
   const int cols = static_cast<int>(std::lround(terrain.width_m() / gsd));
   const int rows = static_cast<int>(std::lround(terrain.height_m() / gsd));
   sim::RenderOptions ro = so.render;
@@ -84,6 +83,15 @@ inline Expected<SimMap> MakeSimMap(uint64_t seed, double orbital_gsd_m, double s
   }
   featuredb::MakeSingleTile(&p);
   return m;
+}
+
+// The small rich scene of `seed` at orbital_gsd_m (the tests' usual map).
+inline Expected<SimMap> MakeSimMap(uint64_t seed, double orbital_gsd_m, double spacing_m, double x0,
+                                   double y0, double x1, double y1) {
+  SimFlightOptions fo;
+  fo.seed = seed;
+  fo.orbital_gsd_m = orbital_gsd_m;
+  return MakeSimMap(fo, spacing_m, x0, y0, x1, y1);
 }
 
 // Horizontal camera centre of a package image, map frame.
