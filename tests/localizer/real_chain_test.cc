@@ -177,6 +177,7 @@ TEST_F(RealChain, UntiledMapBuilderPackageLocalizes) {
 struct FrameError {
   double scale = 0.0;
   double yaw_deg = 0.0;
+  double rms_m = 0.0;  // Camera centres after the similarity.
 };
 Expected<FrameError> FrameErrorOf(const std::string& package, const std::string& scene) {
   HELIMAP_ASSIGN_OR_RETURN(sim::GroundTruth truth, sim::ReadGroundTruth(scene));
@@ -189,15 +190,19 @@ Expected<FrameError> FrameErrorOf(const std::string& package, const std::string&
     centres.push_back({im.name, Eigen::Vector3d(c[0], c[1], c[2])});
   }
   HELIMAP_ASSIGN_OR_RETURN(sim::MapAlignment a, sim::AlignMapToTruth(truth, centres));
-  return FrameError{a.scale, a.yaw_rad * 180.0 / M_PI};
+  return FrameError{a.scale, a.yaw_rad * 180.0 / M_PI, a.rms_m};
 }
 
-TEST_F(RealChain, OrbitalCheckCorrectsTheMapsGpsRegistration) {
+TEST_F(RealChain, OrbitalCheckCorrectsTheMapsGpsRegistrationOrLeavesItAlone) {
   // `mapbuilder check-orbital` on the tiled map (its ortho patches are the top-down view) against
   // the scene's orbital image, which carries the scene's geo origin: the map is put into the
-  // orbital frame through lat/lon, the regions disagree (the GPS fit of a 4 m survey with 0.5 m
-  // GPS noise leaves ~6 % scale and ~4 deg rotation), ICP refines them, and the corrected map's
-  // frame is metric and north-aligned again; re-tiled, it localizes the traverse.
+  // orbital frame through lat/lon and the regions are compared (the GPS fit of a 4 m survey with
+  // 0.5 m GPS noise leaves ~6 % scale and ~4 deg rotation). Since issue 14 a correction is kept
+  // only where the corrected region passes and is applied to the whole map as one similarity:
+  // when the check reports the map improved, the frame's scale and rotation error must shrink;
+  // otherwise (measured here: 2 regions scored, none passes after ICP; exit 3) the map must come
+  // out unchanged. Either way the cameras' RMS after the best similarity must not grow (it was
+  // 4.2 mm -> 10 cm with the unverified corrections the check used to apply).
   const std::string& d = *dir_;
   const std::string s = d + "/scene";
   ASSERT_EQ(RunTool(Bin("tiler") + " build " + d + "/map.hmap --out " + d +
@@ -205,28 +210,38 @@ TEST_F(RealChain, OrbitalCheckCorrectsTheMapsGpsRegistration) {
                     d + "/check.log"),
             0)
       << "see " << d << "/check.log";
-  ASSERT_EQ(RunTool(Bin("mapbuilder") + " check-orbital " + d + "/tiled_ortho.hmap --orbital " + s +
-                        "/orbital/orbital.png --out " + d + "/checked.hmap",
-                    d + "/check.log"),
-            0)
-      << "see " << d << "/check.log";
+  const int rc =
+      RunTool(Bin("mapbuilder") + " check-orbital " + d + "/tiled_ortho.hmap --orbital " + s +
+                  "/orbital/orbital.png --out " + d + "/checked.hmap --report " + d + "/check.json",
+              d + "/check.log");
+  ASSERT_TRUE(rc == 0 || rc == 3) << "exit " << rc << ", see " << d << "/check.log";
   auto log = ReadFileToString(d + "/check.log");
   ASSERT_TRUE(log.ok());
   EXPECT_NE(log->find("through geodetic coordinates"), std::string::npos) << *log;
+  auto report_text = ReadFileToString(d + "/check.json");
+  ASSERT_TRUE(report_text.ok());
+  const nlohmann::json report = nlohmann::json::parse(*report_text, nullptr, false);
+  ASSERT_TRUE(report.is_object()) << *report_text;
+  EXPECT_EQ(rc == 0, report["verdict"] == "passed") << *report_text;
   ASSERT_EQ(RunTool(Bin("featuredb") + " verify " + d + "/checked.hmap", d + "/verify.log"), 0);
   auto before = FrameErrorOf(d + "/map.hmap", s);
   auto after = FrameErrorOf(d + "/checked.hmap", s);
   ASSERT_TRUE(before.ok()) << before.status().ToString();
   ASSERT_TRUE(after.ok()) << after.status().ToString();
-  std::printf("map frame vs truth: scale %.4f -> %.4f, yaw %.2f -> %.2f deg\n", before->scale,
-              after->scale, before->yaw_deg, after->yaw_deg);
+  std::printf("map frame vs truth: scale %.4f -> %.4f, yaw %.2f -> %.2f deg, rms %.4f -> %.4f m\n",
+              before->scale, after->scale, before->yaw_deg, after->yaw_deg, before->rms_m,
+              after->rms_m);
   // The GPS registration error is there to find (else the test proves nothing) ...
   EXPECT_GT(std::abs(before->scale - 1.0), 0.02) << "scale " << before->scale;
-  // ... and the check removes most of it.
-  EXPECT_LT(std::abs(after->scale - 1.0), 0.5 * std::abs(before->scale - 1.0));
-  EXPECT_LT(std::abs(after->scale - 1.0), 0.02);
-  // Rotation: measured -4.2 -> -1.2 deg here (-0.1 deg on the demo's scene): at least halved.
-  EXPECT_LT(std::abs(after->yaw_deg), 0.5 * std::abs(before->yaw_deg));
+  EXPECT_LE(after->rms_m, before->rms_m + 1e-4) << *log;
+  if (report["improved"].get<bool>()) {
+    // ... and a correction the check stands by removes most of it.
+    EXPECT_LT(std::abs(after->scale - 1.0), 0.5 * std::abs(before->scale - 1.0)) << *log;
+    EXPECT_LT(std::abs(after->yaw_deg), 0.5 * std::abs(before->yaw_deg)) << *log;
+  } else if (!report["corrected"].get<bool>()) {
+    EXPECT_NEAR(after->scale, before->scale, 1e-6) << *log;
+    EXPECT_NEAR(after->yaw_deg, before->yaw_deg, 1e-4) << *log;
+  }
   // The corrected map, re-tiled, still localizes the rover.
   ASSERT_EQ(RunTool(Bin("tiler") + " build " + d + "/checked.hmap --out " + d + "/final.hmap",
                     d + "/check.log"),
