@@ -4,6 +4,7 @@
 #   2. simulate a Mars-yard scene (helicopter survey, rover traverse with odometry, ground truth);
 #   3. build the copter-generated map from the aerial stills (features -> COLMAP -> package);
 #   4. tile it (per-tile search indices, orthomosaic);
+#   4b. check it against the orbital image; keep the checked map only if the check improved it;
 #   5. localize the rover's traverse in the tiled map (image similarity + particle filter);
 #   6. score the track against the ground truth and draw it.
 # Everything lands in out/demo/ (override with DEMO_DIR); re-running reuses finished steps.
@@ -42,12 +43,27 @@ step "tiler: tiles with prebuilt indices + orthomosaic"
 step "check: the map against the orbital image (MST + graph edit distance; ICP where they disagree)"
 # Per region: how well the map's top view agrees with the orbital image, and the correction ICP
 # finds where they disagree (on this scene the GPS registration's ~6 % scale and ~4 deg rotation
-# error, which a 4 m survey with 0.5 m GPS noise leaves). The corrected map is tiled again (new
-# tile cores and ortho patches from the corrected poses).
+# error, which a 4 m survey with 0.5 m GPS noise leaves). A correction is kept only where the
+# corrected region passes; agreeing corrections are applied as one similarity (the map stays
+# rigid). Exit 0: every scored region passes; 3: some region unverified (docs/geomatch.md).
+# The checked map is used only when the check improved it (report: "improved": true); it is then
+# tiled again (new tile cores and ortho patches from the corrected poses).
+check_rc=0
 "$BIN/mapbuilder" check-orbital "$OUT/map_tiled.hmap" --orbital "$SCENE/orbital/orbital.png" \
-  --out "$OUT/map_checked.hmap"
-"$BIN/tiler" build "$OUT/map_checked.hmap" --out "$OUT/map_final.hmap" \
-  --images "$SCENE/aerial/images" --ortho "$OUT/ortho"
+  --out "$OUT/map_checked.hmap" --report "$OUT/check.json" || check_rc=$?
+if [ "$check_rc" -ne 0 ] && [ "$check_rc" -ne 3 ]; then
+  echo "check-orbital failed (exit $check_rc)" >&2
+  exit "$check_rc"
+fi
+verdict=$([ "$check_rc" -eq 0 ] && echo passed || echo unverified)
+if grep -q '"improved": true' "$OUT/check.json"; then
+  echo "check: map $verdict, corrected and improved: using the checked map"
+  "$BIN/tiler" build "$OUT/map_checked.hmap" --out "$OUT/map_final.hmap" \
+    --images "$SCENE/aerial/images" --ortho "$OUT/ortho"
+else
+  echo "check: map $verdict, not improved by the check: using the unchecked map"
+  cp "$OUT/map_tiled.hmap" "$OUT/map_final.hmap"
+fi
 "$BIN/featuredb" verify "$OUT/map_final.hmap"
 
 step "localizer: rover traverse in the map (particle filter over image similarity)"
