@@ -44,9 +44,8 @@ nlohmann::json SimilarityJson(const Similarity2d& c) {
 }  // namespace
 
 std::string FormatReport(const OrbitalCheckReport& report) {
-  std::string out = report.frame.geodetic
-                        ? "map frame -> orbital frame through geodetic coordinates\n"
-                        : "";
+  std::string out =
+      report.frame.geodetic ? "map frame -> orbital frame through geodetic coordinates\n" : "";
   char buf[400];
   std::snprintf(buf, sizeof(buf),
                 "regions of %.2f x %.2f m; scored %d, passed %d (before the check %d), refined %d, "
@@ -77,11 +76,11 @@ std::string FormatReport(const OrbitalCheckReport& report) {
     out += "group " + std::to_string(g) + ": " + std::to_string(report.groups[g].num_regions) +
            " region(s), correction " + FormatSimilarity(report.groups[g].correction) + "\n";
   }
-  std::snprintf(buf, sizeof(buf), "verdict: %s (%d of %d scored regions pass); map %s%s\n",
-                VerdictName(report.verdict), report.num_passed, report.num_scored,
-                report.corrected ? ("corrected (" + report.correction_mode + ")").c_str()
-                                 : "unchanged",
-                report.corrected ? (report.improved ? ", improved" : ", not improved") : "");
+  std::snprintf(
+      buf, sizeof(buf), "verdict: %s (%d of %d scored regions pass); map %s%s\n",
+      VerdictName(report.verdict), report.num_passed, report.num_scored,
+      report.corrected ? ("corrected (" + report.correction_mode + ")").c_str() : "unchanged",
+      report.corrected ? (report.improved ? ", improved" : ", not improved") : "");
   out += buf;
   return out;
 }

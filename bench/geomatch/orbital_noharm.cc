@@ -1,9 +1,10 @@
 // The orbital check's no-harm figures on the real chain (issue 14 item 1), run by hand: for each
-// scene `simulate scene` -> `mapbuilder build` -> `tiler build --images` (ortho patches, the check's
-// top-down view) -> `mapbuilder check-orbital --report`, then the map's aerial camera centres before
-// and after the check against the scene's truth (sim::AlignMapToTruth, the best 3-D similarity, as
-// `evaluate --map`): RMS after the similarity (rigidity: the check must never raise it), and the
-// similarity's scale and yaw (the GPS registration error the check is there to remove).
+// scene `simulate scene` -> `mapbuilder build` -> `tiler build --images` (ortho patches, the
+// check's top-down view) -> `mapbuilder check-orbital --report`, then the map's aerial camera
+// centres before and after the check against the scene's truth (sim::AlignMapToTruth, the best 3-D
+// similarity, as `evaluate --map`): RMS after the similarity (rigidity: the check must never raise
+// it), and the similarity's scale and yaw (the GPS registration error the check is there to
+// remove).
 //   orbital_noharm [--work DIR] [--scenes small:rich:1,yard:poor:2,...] [--bin build/bin]
 // The simulated scenes and the maps are kept in DIR and reused; the check is always re-run.
 #include <cmath>
@@ -94,8 +95,8 @@ Status Run(int argc, const char* const* argv) {
         std::printf("| %s | mapbuilder failed (see %s) | | | | | |\n", scene.c_str(), log.c_str());
         continue;
       }
-      if (RunTool(bin + "/tiler build " + d + "/map.hmap --out " + d + "/tiled.hmap --images " +
-                      d + "/scene/aerial/images",
+      if (RunTool(bin + "/tiler build " + d + "/map.hmap --out " + d + "/tiled.hmap --images " + d +
+                      "/scene/aerial/images",
                   log) != 0) {
         return Status::Internal("tiler failed, see " + log);
       }

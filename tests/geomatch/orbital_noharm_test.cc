@@ -34,7 +34,8 @@ double CameraRmsAfterSimilarity(const featuredb::MapPackage& truth,
     dst.col(i) = Eigen::Vector3d(b[0], b[1], b[2]);
   }
   const Eigen::Matrix4d t = Eigen::umeyama(src, dst, true);
-  const Eigen::Matrix3Xd moved = (t.topLeftCorner<3, 3>() * src).colwise() + t.topRightCorner<3, 1>();
+  const Eigen::Matrix3Xd moved =
+      (t.topLeftCorner<3, 3>() * src).colwise() + t.topRightCorner<3, 1>();
   return std::sqrt((moved - dst).colwise().squaredNorm().mean());
 }
 
@@ -94,11 +95,12 @@ TEST_P(OrbitalNoHarm, CamerasNeverFartherFromTheTruth) {
     const std::string text = FormatReport(*r);
     const double before = CameraRmsAfterSimilarity(truth, m.package);
     const double after = CameraRmsAfterSimilarity(truth, p);
-    std::printf("%-18s %-8s scored %2d passed %2d->%2d refined %d propagated %d  %-10s rms %.4f -> "
-                "%.4f m\n",
-                Name(scene).c_str(), c.name, r->num_scored, r->num_passed_before, r->num_passed,
-                r->num_refined, r->num_propagated,
-                r->verdict == MapVerdict::kPassed ? "passed" : "unverified", before, after);
+    std::printf(
+        "%-18s %-8s scored %2d passed %2d->%2d refined %d propagated %d  %-10s rms %.4f -> "
+        "%.4f m\n",
+        Name(scene).c_str(), c.name, r->num_scored, r->num_passed_before, r->num_passed,
+        r->num_refined, r->num_propagated,
+        r->verdict == MapVerdict::kPassed ? "passed" : "unverified", before, after);
     // 0.1 mm: a rigid map moved as a whole differs from the truth by rounding only.
     EXPECT_LE(after, before + 1e-4) << text;
     // The verdict and the counts say what the regions say.
@@ -121,23 +123,22 @@ TEST_P(OrbitalNoHarm, CamerasNeverFartherFromTheTruth) {
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(
-    Scenes, OrbitalNoHarm,
-    ::testing::Values(Scene{"small", sim::TerrainType::kRich, 1},
-                      Scene{"small", sim::TerrainType::kRich, 2},
-                      Scene{"small", sim::TerrainType::kRich, 3},
-                      Scene{"small", sim::TerrainType::kPoor, 1},
-                      Scene{"small", sim::TerrainType::kPoor, 2},
-                      Scene{"small", sim::TerrainType::kRepetitive, 1},
-                      Scene{"small", sim::TerrainType::kRepetitive, 2},
-                      Scene{"yard", sim::TerrainType::kRich, 1},
-                      Scene{"yard", sim::TerrainType::kPoor, 1},
-                      Scene{"yard", sim::TerrainType::kRepetitive, 1}),
-    [](const ::testing::TestParamInfo<Scene>& info) {
-      std::string n = Name(info.param);
-      for (char& ch : n) ch = ch == '/' ? '_' : ch;
-      return n;
-    });
+INSTANTIATE_TEST_SUITE_P(Scenes, OrbitalNoHarm,
+                         ::testing::Values(Scene{"small", sim::TerrainType::kRich, 1},
+                                           Scene{"small", sim::TerrainType::kRich, 2},
+                                           Scene{"small", sim::TerrainType::kRich, 3},
+                                           Scene{"small", sim::TerrainType::kPoor, 1},
+                                           Scene{"small", sim::TerrainType::kPoor, 2},
+                                           Scene{"small", sim::TerrainType::kRepetitive, 1},
+                                           Scene{"small", sim::TerrainType::kRepetitive, 2},
+                                           Scene{"yard", sim::TerrainType::kRich, 1},
+                                           Scene{"yard", sim::TerrainType::kPoor, 1},
+                                           Scene{"yard", sim::TerrainType::kRepetitive, 1}),
+                         [](const ::testing::TestParamInfo<Scene>& info) {
+                           std::string n = Name(info.param);
+                           for (char& ch : n) ch = ch == '/' ? '_' : ch;
+                           return n;
+                         });
 
 }  // namespace
 }  // namespace helimap::geomatch
