@@ -47,13 +47,20 @@ std::string ModelIn(const std::string& dir) {
 Expected<std::string> MergePass(const CompletionInput& in,
                                 const std::vector<colmap::Reconstruction>& models,
                                 CompletionResult* result) {
-  HELIMAP_ASSIGN_OR_RETURN(MergedModels mm,
-                           MergeModelsInGpsFrame(models, in.gps_enu, in.georef, in.min_gps_images));
+  HELIMAP_ASSIGN_OR_RETURN(colmap::Database db, colmap::Database::Open(in.database_path));
+  MergeOptions mo;
+  mo.gps = in.georef;
+  mo.min_gps_images = in.min_gps_images;
+  HELIMAP_ASSIGN_OR_RETURN(MergedModels mm, MergeModels(models, in.gps_enu, &db, mo));
   result->placements = mm.placements;
   for (const auto& p : mm.placements) {
     HLOG(INFO) << "merge: model " << p.model << " (" << p.num_images << " images, " << p.num_gps
                << " with GPS): "
-               << (p.placed ? "placed, GPS RMS " + std::to_string(p.gps_rms_m) + " m" : p.reason);
+               << (p.placed ? "placed by " + p.placed_by +
+                                  (p.placed_by == "bridges"
+                                       ? " (" + std::to_string(p.num_bridges) + " landmarks)"
+                                       : std::string())
+                            : p.reason);
   }
   if (mm.num_placed < 2) return std::string();
   const std::string root = in.work_dir + "/complete";
@@ -122,13 +129,10 @@ std::vector<std::pair<int, int>> RescuePairs(const CompletionInput& in, const Co
   return {pairs.begin(), pairs.end()};
 }
 
-// Rescue pass: extra pairs for the left-out images, then the mapper continues from `model_dir`.
-Expected<std::string> RescuePass(const CompletionInput& in, const CompletionOptions& o,
-                                 const std::string& model_dir, int registered_before,
-                                 CompletionResult* result) {
-  HELIMAP_ASSIGN_OR_RETURN(colmap::Reconstruction current, colmap::ReadBinaryModel(model_dir));
-  std::set<uint32_t> registered;
-  for (const auto& [id, im] : current.images) registered.insert(id);
+// Matches and verifies new pairs for the images outside `registered` (RescuePairs) into the
+// database; counts them in *result.
+Status AddRescuePairs(const CompletionInput& in, const CompletionOptions& o,
+                      const std::set<uint32_t>& registered, CompletionResult* result) {
   HELIMAP_ASSIGN_OR_RETURN(colmap::Database db, colmap::Database::Open(in.database_path));
   std::set<std::pair<int, int>> tried;
   HELIMAP_ASSIGN_OR_RETURN(const auto matched, db.ReadMatchedPairs());
@@ -136,17 +140,28 @@ Expected<std::string> RescuePass(const CompletionInput& in, const CompletionOpti
     tried.insert({static_cast<int>(p.image_id1) - 1, static_cast<int>(p.image_id2) - 1});
   }
   const auto pairs = RescuePairs(in, o, registered, tried);
-  result->rescue_ran = true;
-  result->rescue_pairs = static_cast<long long>(pairs.size());
-  HLOG(INFO) << "rescue: " << in.num_images - registered_before << " images not in the map, "
-             << pairs.size() << " new pairs";
-  if (!pairs.empty()) {
-    HELIMAP_ASSIGN_OR_RETURN(MatchingImages images, in.load_images());
-    PairMatchingOptions mo = in.matching;
-    mo.verification.min_num_inliers = o.rescue_min_num_inliers;
-    HELIMAP_ASSIGN_OR_RETURN(const auto matched_new, MatchAndVerify(images, pairs, mo));
-    HELIMAP_ASSIGN_OR_RETURN(result->rescue_verified, WriteMatchedPairs(&db, matched_new));
-  }
+  HLOG(INFO) << "rescue: " << in.num_images - static_cast<int>(registered.size())
+             << " images not in the map, " << pairs.size() << " new pairs";
+  if (pairs.empty()) return Status::Ok();
+  HELIMAP_ASSIGN_OR_RETURN(MatchingImages images, in.load_images());
+  PairMatchingOptions mo = in.matching;
+  mo.verification.min_num_inliers = o.rescue_min_num_inliers;
+  HELIMAP_ASSIGN_OR_RETURN(const auto matched_new, MatchAndVerify(images, pairs, mo));
+  HELIMAP_ASSIGN_OR_RETURN(const long long verified, WriteMatchedPairs(&db, matched_new));
+  result->rescue_pairs += static_cast<long long>(pairs.size());
+  result->rescue_verified += verified;
+  return Status::Ok();
+}
+
+std::set<uint32_t> ImageIds(const colmap::Reconstruction& r) {
+  std::set<uint32_t> ids;
+  for (const auto& [id, im] : r.images) ids.insert(id);
+  return ids;
+}
+
+// Rescue pass: the mapper continues from `model_dir` with a lower registration threshold.
+Expected<std::string> ContinueMapper(const CompletionInput& in, const CompletionOptions& o,
+                                     const std::string& model_dir, int registered_before) {
   const std::string out = in.work_dir + "/complete/rescued";
   HELIMAP_RETURN_IF_ERROR(FreshDir(out));
   MapperOptions mapper = in.mapper;
@@ -193,6 +208,11 @@ Expected<CompletionResult> CompleteModels(const CompletionInput& in, const Compl
   result.registered_mapper = static_cast<int>(models.front().images.size());
   std::string current = in.models.front().path;
   int registered = result.registered_mapper;
+  // Pairs for the images outside the largest model first: they are the bridges of the merge.
+  if ((o.rescue || (o.merge && models.size() > 1)) && registered < in.num_images) {
+    result.rescue_ran = true;
+    HELIMAP_RETURN_IF_ERROR(AddRescuePairs(in, o, ImageIds(models.front()), &result));
+  }
   if (models.size() > 1 && o.merge) {
     HELIMAP_ASSIGN_OR_RETURN(const std::string merged, MergePass(in, models, &result));
     if (!merged.empty()) {
@@ -203,7 +223,9 @@ Expected<CompletionResult> CompleteModels(const CompletionInput& in, const Compl
   }
   result.registered_merged = registered;
   if (o.rescue && registered < in.num_images) {
-    HELIMAP_ASSIGN_OR_RETURN(current, RescuePass(in, o, current, registered, &result));
+    HELIMAP_ASSIGN_OR_RETURN(colmap::Reconstruction now, colmap::ReadBinaryModel(current));
+    HELIMAP_RETURN_IF_ERROR(AddRescuePairs(in, o, ImageIds(now), &result));
+    HELIMAP_ASSIGN_OR_RETURN(current, ContinueMapper(in, o, current, registered));
     HELIMAP_ASSIGN_OR_RETURN(colmap::Reconstruction f, colmap::ReadBinaryModel(current));
     registered = static_cast<int>(f.images.size());
   }

@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "base/status.h"
+#include "colmap_io/database.h"
 #include "colmap_io/model.h"
 #include "mapbuilder/geo_registration.h"
 
@@ -36,6 +37,27 @@ Expected<geo::Sim3RobustResult> FitModelToGps(const colmap::Reconstruction& mode
 // Applies target_from_model to every pose and landmark of `model` in place.
 void TransformReconstruction(const geo::Sim3& target_from_model, colmap::Reconstruction* model);
 
+// 3-D to 3-D correspondences between two models through the verified matches of their images:
+// keypoint k of image i (in `a`) matched to keypoint l of image j (in `b`), both observations of
+// landmarks, pairs landmark A with landmark B. Each landmark pair appears once, weighted by the
+// number of matches that voted for it (`votes`).
+struct BridgeCorrespondences {
+  std::vector<Eigen::Vector3d> in_a, in_b;
+  std::vector<int> votes;
+};
+
+// Collects the bridges between `a` and `b` from the database's two-view geometries.
+Expected<BridgeCorrespondences> FindBridges(const colmap::Database& db,
+                                            const colmap::Reconstruction& a,
+                                            const colmap::Reconstruction& b);
+
+// a_from_b by a robust similarity over the bridges (inlier distance `inlier_fraction` of the
+// median spacing of a's camera centres). FailedPrecondition with fewer than `min_inliers`
+// agreeing bridges.
+Expected<geo::Sim3RobustResult> AlignByBridges(const BridgeCorrespondences& bridges,
+                                               const colmap::Reconstruction& a,
+                                               double inlier_fraction, int min_inliers);
+
 // How one mapper model took part in a merge.
 struct ModelPlacement {
   int model = 0;             // Index in the mapper output (0 = largest).
@@ -43,6 +65,8 @@ struct ModelPlacement {
   int num_gps = 0;           // Of them with GPS.
   bool placed = false;       // Placed in the common frame and merged.
   double gps_rms_m = 0.0;    // RMS of the placing fit over its inliers, metres.
+  std::string placed_by;     // "reference" (the first), "bridges" (shared matches) or "gps".
+  int num_bridges = 0;       // Agreeing bridge correspondences when placed by bridges.
   std::string reason;        // Why not placed ("" when placed).
 };
 
@@ -53,10 +77,26 @@ struct MergedModels {
   int num_placed = 0;
 };
 
-// Places every model by FitModelToGps and unites those placed: cameras from the first (largest)
-// model that has them, images with their poses in ENU, landmarks renumbered from 1 with the
-// images' observations rewritten. An image registered in two models (COLMAP never does this)
-// keeps the first. FailedPrecondition when fewer than one model can be placed.
+// Options of MergeModels().
+struct MergeOptions {
+  geo::Sim3RobustOptions gps;           // Placing a model by its GPS (metres).
+  int min_gps_images = 3;               // Fixes a model needs to be placed by GPS.
+  double bridge_inlier_fraction = 0.1;  // Bridge inlier distance / median camera spacing.
+  int min_bridges = 12;                 // Agreeing bridges to place a model by them.
+};
+
+// Unites the models in one frame. The first (largest) model is the reference: in the ENU frame
+// when its GPS places it, else in its own frame. Every other model is placed by its bridges to
+// what has been united so far (when `db` is given and enough bridges agree: exact to the
+// landmarks' precision, and the only way without GPS), else by its GPS. Cameras come from the
+// first model that has them, landmarks are renumbered from 1 with the images' observations
+// rewritten; an image registered in two models (COLMAP never does this) keeps the first.
+Expected<MergedModels> MergeModels(const std::vector<colmap::Reconstruction>& models,
+                                   const GpsLookup& gps_enu, const colmap::Database* db,
+                                   const MergeOptions& options);
+
+// MergeModels without bridges: every model placed by its GPS; the reference must be too
+// (FailedPrecondition when no model can be placed).
 Expected<MergedModels> MergeModelsInGpsFrame(const std::vector<colmap::Reconstruction>& models,
                                              const GpsLookup& gps_enu,
                                              const geo::Sim3RobustOptions& options,

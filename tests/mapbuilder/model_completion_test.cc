@@ -201,3 +201,84 @@ TEST(ModelCompletion, IncompletePackageIsNamedAsSuch) {
 
 }  // namespace
 }  // namespace helimap::mapbuilder
+
+namespace helimap::mapbuilder {
+namespace {
+
+// Without any GPS, a second model is placed by the landmarks its images share with the first
+// through verified matches (bridges): the united cameras agree with the truth up to one
+// similarity (the first model's arbitrary frame).
+TEST(ModelMerge, WithoutGpsTheBridgesPlaceTheSecondModelExactly) {
+  const colmap::Reconstruction a_true = TrueBlock(1, 4, 4, 0.0);    // Cameras at x = 0..9 m.
+  const colmap::Reconstruction b_true = TrueBlock(100, 3, 4, 9.0);  // Cameras at x = 9..15 m.
+  const std::string path = ::testing::TempDir() + "/bridges.db";
+  std::filesystem::remove(path);
+  auto db = colmap::Database::Create(path);
+  ASSERT_TRUE(db.ok());
+  colmap::Camera cam = a_true.cameras.at(1);
+  ASSERT_TRUE(db->AddCamera(cam, false).ok());
+  for (const auto* r : {&a_true, &b_true}) {
+    for (const auto& [id, im] : r->images) {
+      colmap::DatabaseImage di;
+      di.image_id = id;
+      di.name = im.name;
+      di.camera_id = 1;
+      ASSERT_TRUE(db->AddImage(di).ok());
+    }
+  }
+  // Verified pairs between the cameras at x = 9 m of both blocks: keypoints of the same ground
+  // point match.
+  int pairs = 0;
+  for (const auto& [ia, ima] : a_true.images) {
+    for (const auto& [ib, imb] : b_true.images) {
+      if (std::abs(colmap::ImageCentre(ima)[0] - colmap::ImageCentre(imb)[0]) > 1e-9 ||
+          std::abs(colmap::ImageCentre(ima)[1] - colmap::ImageCentre(imb)[1]) > 1e-9) {
+        continue;
+      }
+      colmap::TwoViewGeometry g;
+      g.config = colmap::TwoViewConfig::kCalibrated;
+      for (uint32_t ka = 0; ka < ima.points2d.size(); ++ka) {
+        const int64_t la = ima.points2d[ka].point3d_id;
+        if (la < 0) continue;
+        for (uint32_t kb = 0; kb < imb.points2d.size(); ++kb) {
+          const int64_t lb = imb.points2d[kb].point3d_id;
+          if (lb >= 0 && a_true.points3d.at(la).xyz == b_true.points3d.at(lb).xyz) {
+            g.inlier_matches.push_back({ka, kb});
+          }
+        }
+      }
+      ASSERT_TRUE(db->WriteTwoViewGeometry(ia, ib, g).ok());
+      ++pairs;
+    }
+  }
+  ASSERT_EQ(pairs, 4);
+  colmap::Reconstruction a = a_true, b = b_true;
+  TransformReconstruction(SomeSim3(0.7, 0.3, {5, -2, 1}), &a);
+  TransformReconstruction(SomeSim3(-2.0, 2.5, {-40, 7, 3}), &b);
+  const GpsLookup no_gps = [](uint32_t) -> std::optional<Eigen::Vector3d> { return std::nullopt; };
+  auto merged = MergeModels({a, b}, no_gps, &*db, MergeOptions());
+  ASSERT_TRUE(merged.ok()) << merged.status().message();
+  ASSERT_EQ(merged->num_placed, 2);
+  EXPECT_EQ(merged->placements[1].placed_by, "bridges");
+  EXPECT_GE(merged->placements[1].num_bridges, 12);
+  std::vector<Eigen::Vector3d> est, truth;
+  for (const auto& [id, im] : merged->merged.images) {
+    const auto c = colmap::ImageCentre(im);
+    est.push_back({c[0], c[1], c[2]});
+    const auto t = colmap::ImageCentre(id < 100 ? a_true.images.at(id) : b_true.images.at(id));
+    truth.push_back({t[0], t[1], t[2]});
+  }
+  auto fit = geo::EstimateSim3Umeyama(est, truth);
+  ASSERT_TRUE(fit.ok());
+  for (size_t i = 0; i < est.size(); ++i) {
+    EXPECT_LT((fit->Apply(est[i]) - truth[i]).norm(), 1e-6) << i;
+  }
+  // Without the database the second model has no way into the first one's frame.
+  auto alone = MergeModels({a, b}, no_gps, nullptr, MergeOptions());
+  ASSERT_TRUE(alone.ok());
+  EXPECT_EQ(alone->num_placed, 1);
+  EXPECT_NE(alone->placements[1].reason.find("not placed"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace helimap::mapbuilder
