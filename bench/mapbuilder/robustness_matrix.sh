@@ -29,7 +29,7 @@ mkdir -p "$out"
 
 declare -A SIM_ARGS=(
   [sim_poor60]="--terrain poor --forward-overlap 0.6 --seed 11"
-  [sim_gap]="--gap-lines 2,2 --seed 12"
+  [sim_gap]="--altitude 2 --gap-lines 2,3 --seed 12"
   [sim_blur]="--motion-blur 4 --seed 13"
   [sim_exposure]="--exposure-jitter 0.3 --seed 14"
   [sim_oblique]="--oblique-leg 15 --seed 15"
