@@ -132,13 +132,18 @@ RigidTransform CamFromWorld(const Pose2& pose, double ground_z_m, const CameraMo
 }
 
 Pose2 RoverPoseFromCamera(const RigidTransform& cam_from_world, const CameraMount& mount) {
-  const RigidTransform world_from_cam = cam_from_world.Inverse();
-  const Eigen::Vector3d axis = world_from_cam.rotation.col(2);
+  // The body pose through the mount, world_from_body = world_from_cam * cam_from_body; heading =
+  // azimuth of the body's x axis, position = the body origin. The body x axis is level in the body
+  // frame, so a tilt between the map's z and the local vertical (a map registered to noisy GPS, a
+  // rover on a slope) changes its azimuth only to second order; the optical axis, pitched down,
+  // would turn by about tilt * tan(pitch) and the camera centre's ground point shift by
+  // height * tilt (issue 14: 1.3 deg and 3.5 cm median on GPS-registered maps).
+  const RigidTransform world_from_body = cam_from_world.Inverse() * CamFromBody(mount);
+  const Eigen::Vector3d forward = world_from_body.rotation.col(0);
   Pose2 pose;
-  pose.heading_rad = std::atan2(axis.y(), axis.x());
-  const Eigen::Vector3d c = world_from_cam.translation;
-  pose.x_m = c.x() - mount.forward_m * std::cos(pose.heading_rad);
-  pose.y_m = c.y() - mount.forward_m * std::sin(pose.heading_rad);
+  pose.heading_rad = std::atan2(forward.y(), forward.x());
+  pose.x_m = world_from_body.translation.x();
+  pose.y_m = world_from_body.translation.y();
   return pose;
 }
 

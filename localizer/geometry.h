@@ -84,9 +84,11 @@ RigidTransform CamFromBody(const CameraMount& mount);
 // `ground_z_m` (the body's z axis is the world's: the ground is taken as level under the rover).
 RigidTransform CamFromWorld(const Pose2& pose, double ground_z_m, const CameraMount& mount);
 
-// The rover pose (x, y, heading) whose camera has pose `cam_from_world`: the body is placed so
-// that its camera is at cam_from_world, and heading is the direction of the camera's optical axis
-// projected on the ground plane.
+// The rover pose (x, y, heading) whose camera has pose `cam_from_world`: the body pose
+// world_from_body = cam_from_world^-1 * CamFromBody(mount); (x, y) is its origin and heading the
+// azimuth of its x axis (forward). For a level body this is the camera's optical axis projected on
+// the ground plane; when the map's z is not the local vertical (a map registered to noisy GPS, a
+// tilted rover) the body axis is right to second order in the tilt, the optical axis only to first.
 Pose2 RoverPoseFromCamera(const RigidTransform& cam_from_world, const CameraMount& mount);
 
 // Homography from body-frame ground points (X forward, Y left, metres, homogeneous) to pixels of
