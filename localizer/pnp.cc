@@ -34,7 +34,103 @@ cv::Mat DistortionOf(const CameraIntrinsics& camera) {
           camera.distortion[2], camera.distortion[3]);
 }
 
+// The RANSAC stage of EstimatePosePnp on centred points: true with a pose and its inliers, false
+// with `message` set.
+bool RansacPose(const std::vector<cv::Point3d>& obj, const std::vector<cv::Point2d>& img,
+                const cv::Mat& k, const cv::Mat& dist, const PnpOptions& options, cv::Vec3d* rvec,
+                cv::Vec3d* tvec, std::vector<int>* inliers, std::string* message) {
+  try {
+    if (options.solver == PnpSolver::kUsac) {
+      cv::UsacParams p;
+      p.confidence = options.ransac_confidence;
+      p.maxIterations = options.ransac_iterations;
+      p.threshold = options.ransac_reprojection_px;
+      p.score = cv::SCORE_METHOD_MAGSAC;
+      p.loMethod = cv::LOCAL_OPTIM_INNER_LO;
+      p.sampler = cv::SAMPLING_UNIFORM;
+      p.randomGeneratorState = 0;  // Deterministic, whatever thread runs it.
+      cv::Mat k_copy = k.clone();  // The USAC overload may write an estimated matrix back.
+      cv::Mat r, t;
+      const bool ok = cv::solvePnPRansac(obj, img, k_copy, dist, r, t, *inliers, p);
+      if (ok) {
+        r.convertTo(r, CV_64F);
+        t.convertTo(t, CV_64F);
+        *rvec = cv::Vec3d(r.reshape(1, 3));
+        *tvec = cv::Vec3d(t.reshape(1, 3));
+      }
+      return ok;
+    }
+    int flags = cv::SOLVEPNP_EPNP;
+    switch (options.solver) {
+      case PnpSolver::kSqpnp:
+        flags = cv::SOLVEPNP_SQPNP;
+        break;
+      case PnpSolver::kIppe:
+        flags = cv::SOLVEPNP_IPPE;
+        break;
+      case PnpSolver::kAp3p:
+        flags = cv::SOLVEPNP_AP3P;
+        break;
+      default:
+        break;
+    }
+    return cv::solvePnPRansac(obj, img, k, dist, *rvec, *tvec, false, options.ransac_iterations,
+                              static_cast<float>(options.ransac_reprojection_px),
+                              options.ransac_confidence, *inliers, flags);
+  } catch (const cv::Exception& e) {
+    *message =
+        std::string("solvePnPRansac (") + PnpSolverName(options.solver) + ") failed: " + e.what();
+    inliers->clear();
+    return false;
+  }
+}
+
 }  // namespace
+
+const char* PnpSolverName(PnpSolver solver) {
+  switch (solver) {
+    case PnpSolver::kEpnp:
+      return "epnp";
+    case PnpSolver::kSqpnp:
+      return "sqpnp";
+    case PnpSolver::kIppe:
+      return "ippe";
+    case PnpSolver::kAp3p:
+      return "ap3p";
+    case PnpSolver::kUsac:
+      return "usac";
+  }
+  return "?";
+}
+
+const char* PnpRefinementName(PnpRefinement refinement) {
+  switch (refinement) {
+    case PnpRefinement::kNone:
+      return "none";
+    case PnpRefinement::kLevenbergMarquardt:
+      return "lm";
+    case PnpRefinement::kVirtualVisualServoing:
+      return "vvs";
+  }
+  return "?";
+}
+
+Expected<PnpSolver> PnpSolverFromName(const std::string& name) {
+  for (PnpSolver s : {PnpSolver::kEpnp, PnpSolver::kSqpnp, PnpSolver::kIppe, PnpSolver::kAp3p,
+                      PnpSolver::kUsac}) {
+    if (name == PnpSolverName(s)) return s;
+  }
+  return Status::InvalidArgument("PnP solver '" + name +
+                                 "': expected epnp, sqpnp, ippe, ap3p or usac");
+}
+
+Expected<PnpRefinement> PnpRefinementFromName(const std::string& name) {
+  for (PnpRefinement r : {PnpRefinement::kNone, PnpRefinement::kLevenbergMarquardt,
+                          PnpRefinement::kVirtualVisualServoing}) {
+    if (name == PnpRefinementName(r)) return r;
+  }
+  return Status::InvalidArgument("PnP refinement '" + name + "': expected none, lm or vvs");
+}
 
 Status PnpOptions::Check() const {
   if (!(ransac_reprojection_px > 0.0)) {
@@ -81,15 +177,8 @@ Expected<PnpResult> EstimatePosePnp(const std::vector<Eigen::Vector3d>& points_w
   const cv::Mat dist = DistortionOf(camera);
   cv::Vec3d rvec, tvec;
   std::vector<int> inliers;
-  bool ok = false;
-  try {
-    ok = cv::solvePnPRansac(obj, img, k, dist, rvec, tvec, false, options.ransac_iterations,
-                            static_cast<float>(options.ransac_reprojection_px),
-                            options.ransac_confidence, inliers, cv::SOLVEPNP_EPNP);
-  } catch (const cv::Exception& e) {
-    result.message = std::string("solvePnPRansac failed: ") + e.what();
-    return result;
-  }
+  const bool ok = RansacPose(obj, img, k, dist, options, &rvec, &tvec, &inliers, &result.message);
+  if (!ok && !result.message.empty()) return result;
   if (!ok || static_cast<int>(inliers.size()) < options.min_inliers) {
     result.message = "PnP RANSAC found " + std::to_string(inliers.size()) + " inliers of " +
                      std::to_string(result.num_matches);
@@ -101,8 +190,17 @@ Expected<PnpResult> EstimatePosePnp(const std::vector<Eigen::Vector3d>& points_w
     in_obj.push_back(obj[i]);
     in_img.push_back(img[i]);
   }
-  if (options.refine) {
-    cv::solvePnPRefineLM(in_obj, in_img, k, dist, rvec, tvec);
+  if (options.refinement != PnpRefinement::kNone) {
+    try {
+      if (options.refinement == PnpRefinement::kLevenbergMarquardt) {
+        cv::solvePnPRefineLM(in_obj, in_img, k, dist, rvec, tvec);
+      } else {
+        cv::solvePnPRefineVVS(in_obj, in_img, k, dist, rvec, tvec);
+      }
+    } catch (const cv::Exception& e) {
+      result.message = std::string("PnP refinement failed: ") + e.what();
+      return result;
+    }
     // Re-collect inliers with the refined pose.
     std::vector<cv::Point2d> proj;
     cv::projectPoints(obj, rvec, tvec, k, dist, proj);

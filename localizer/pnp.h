@@ -10,6 +10,7 @@
 
 #include <Eigen/Core>
 #include <opencv2/core.hpp>
+#include <string>
 #include <vector>
 
 #include "base/status.h"
@@ -19,13 +20,37 @@
 namespace helimap {
 namespace localizer {
 
+// How the pose is found among the 2D-3D matches (issue 14 item 3; docs/localizer.md "PnP on
+// near-planar ground" has the measurements behind the default).
+enum class PnpSolver {
+  kEpnp,   // OpenCV's classic RANSAC, EPnP on 5-point samples and on the inliers.
+  kSqpnp,  // Classic RANSAC with EPnP samples; SQPnP (globally optimal) on the inliers.
+  kIppe,   // Classic RANSAC with EPnP samples; IPPE (planar objects) on the inliers.
+  kAp3p,   // Classic RANSAC with AP3P on 4-point samples; EPnP on the inliers.
+  kUsac,   // OpenCV's USAC (cv::UsacParams): P3P samples, MAGSAC++ scoring, local optimization.
+};
+
+// How the RANSAC pose is polished on its inliers before the covariance is computed.
+enum class PnpRefinement {
+  kNone,
+  kLevenbergMarquardt,     // cv::solvePnPRefineLM.
+  kVirtualVisualServoing,  // cv::solvePnPRefineVVS.
+};
+
+// Parses "epnp", "sqpnp", "ippe", "ap3p", "usac" / "none", "lm", "vvs" (for CLIs and benchmarks).
+Expected<PnpSolver> PnpSolverFromName(const std::string& name);
+Expected<PnpRefinement> PnpRefinementFromName(const std::string& name);
+const char* PnpSolverName(PnpSolver solver);
+const char* PnpRefinementName(PnpRefinement refinement);
+
 struct PnpOptions {
+  PnpSolver solver = PnpSolver::kEpnp;  // Minimal solver / RANSAC flavour.
   double ransac_reprojection_px = 4.0;  // RANSAC inlier threshold, pixels.
-  int ransac_iterations = 1000;         // RANSAC iterations.
+  int ransac_iterations = 1000;         // RANSAC iterations (an upper bound for USAC).
   double ransac_confidence = 0.999;     // RANSAC confidence, in (0, 1).
   int min_inliers = 15;                 // Fewer inliers: no pose.
   double min_inlier_ratio = 0.2;        // Fewer inliers than this fraction of matches: no pose.
-  bool refine = true;                   // Levenberg-Marquardt refinement on the inliers.
+  PnpRefinement refinement = PnpRefinement::kLevenbergMarquardt;  // Polish on the inliers.
   Status Check() const;
 };
 
