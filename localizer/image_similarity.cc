@@ -131,6 +131,7 @@ SimilarityResult ImageSimilarityScorer::Score(
           s.weak = false;
           s.hausdorff_avg_px = AverageHausdorffDistance(transformed, measured);  // Eq. 1
           s.score = 1.0 / (1.0 + s.hausdorff_avg_px);                            // Eq. 2
+          if (options_.score == Score::kInliers) s.score *= s.num_inliers;
           total += s.score;
           ++result.num_strong;
         }

@@ -43,7 +43,7 @@ struct ImageScore {
   int num_inliers = 0;            // After RANSAC (0 when RANSAC was not run or failed).
   bool weak = true;               // Fewer than min_inliers inliers, or no valid transform.
   double hausdorff_avg_px = 0.0;  // h_a (Eq. 1), query pixels; meaningful when !weak.
-  double score = 0.0;             // s = 1 / (1 + h_a) (Eq. 2); 0 when weak.
+  double score = 0.0;             // s (Eq. 2 or Options::score); 0 when weak.
   double probability = 0.0;       // p(z | x_j) (Eq. 3); 0 when weak.
   cv::Matx33d query_from_map = cv::Matx33d::eye();  // T, map pixels -> query pixels.
   std::vector<int> inlier_indices;                  // Indices into the input correspondence vector.
@@ -63,8 +63,17 @@ class ImageSimilarityScorer {
     kAffine,      // 6 DoF: near-planar ground seen from above (after a bird's-eye warp).
   };
 
+  // The score s(z, a_j) of a strong map image.
+  enum class Score {
+    kHausdorff,  // The paper's s = 1 / (1 + h_a) (Eq. 2). h_a is averaged over RANSAC inliers, so
+                 // it is bounded by the RANSAC threshold and separates map images little.
+    kInliers,    // s = n_inliers / (1 + h_a): grows with the evidence (the inlier count); an image
+                 // seeing the query's whole view outweighs one sharing a corner with it.
+  };
+
   struct Options {
     TransformModel model = TransformModel::kHomography;  // The transform T fitted per map image.
+    Score score = Score::kHausdorff;                     // s(z, a_j), see Score.
     double ransac_threshold_px = 6.0;                    // RANSAC inlier distance, query pixels.
     int ransac_max_iterations = 2000;                    // RANSAC iterations per map image.
     double ransac_confidence = 0.995;                    // RANSAC confidence, in (0, 1).
