@@ -78,6 +78,16 @@ Status ParticleFilter::Options::Check() const {
     return Bad("converged_min_consistency", "must be in [0, 1]");
   }
   if (converged_min_updates < 0) return Bad("converged_min_updates", "must be >= 0");
+  if (!(pose_outlier_probability > 0.0 && pose_outlier_probability <= 1.0)) {
+    return Bad("pose_outlier_probability", "must be in (0, 1]");
+  }
+  if (!(pose_gate_chi2 > 0.0)) return Bad("pose_gate_chi2", "must be > 0");
+  if (!(pose_gate_min_sigma_m >= 0.0)) return Bad("pose_gate_min_sigma_m", "must be >= 0");
+  if (!(pose_gate_min_sigma_rad >= 0.0)) return Bad("pose_gate_min_sigma_rad", "must be >= 0");
+  if (pose_gate_max_consecutive < 0) return Bad("pose_gate_max_consecutive", "must be >= 0");
+  if (!(pose_min_ess_fraction > 0.0 && pose_min_ess_fraction <= 1.0)) {
+    return Bad("pose_min_ess_fraction", "must be in (0, 1]");
+  }
   return Status::Ok();
 }
 
@@ -122,6 +132,7 @@ void ParticleFilter::ResetAverages() {
   w_fast_ = 0.0;
   last_consistency_ = 1.0;
   localized_once_ = false;
+  consecutive_gated_ = 0;
 }
 
 void ParticleFilter::InitializeUniform() {
@@ -133,6 +144,7 @@ void ParticleFilter::InitializeUniform() {
   }
   ResetAverages();
   summary_ = Summarize();
+  predicted_mode_mean_ = summary_.mean;
 }
 
 Status ParticleFilter::InitializeInRegion(const PriorRegion& region) {
@@ -154,6 +166,7 @@ Status ParticleFilter::InitializeInRegion(const PriorRegion& region) {
   }
   ResetAverages();
   summary_ = Summarize();
+  predicted_mode_mean_ = summary_.mean;
   return Status::Ok();
 }
 
@@ -174,6 +187,7 @@ Status ParticleFilter::InitializeGaussian(const Pose2& pose, const Eigen::Matrix
   }
   ResetAverages();
   summary_ = Summarize();
+  predicted_mode_mean_ = summary_.mean;
   return Status::Ok();
 }
 
@@ -192,6 +206,7 @@ Status ParticleFilter::SetParticles(std::vector<Particle> particles) {
   particles_ = std::move(particles);
   ResetAverages();
   summary_ = Summarize();
+  predicted_mode_mean_ = summary_.mean;
   return Status::Ok();
 }
 
@@ -210,10 +225,97 @@ void ParticleFilter::Predict(const OdometryIncrement& u) {
     noisy.dheading_rad = u.dheading_rad + sh * Normal();
     p.pose = ComposePose(p.pose, noisy);
   }
+  predicted_mode_mean_ = ComposePose(predicted_mode_mean_, u);
+}
+
+bool ParticleFilter::GatesOut(const PoseMeasurement& pose, double* d2) const {
+  *d2 = 0.0;
+  if (!summary_.converged) return false;
+  // The predicted belief: the particles around the top mode's predicted mean.
+  std::vector<Particle> mode;
+  for (const Particle& p : particles_) {
+    if (std::hypot(p.pose.x_m - predicted_mode_mean_.x_m, p.pose.y_m - predicted_mode_mean_.y_m) <=
+        options_.mode_radius_m) {
+      mode.push_back(p);
+    }
+  }
+  if (mode.empty()) return false;
+  Pose2 mean;
+  Eigen::Matrix3d cov;
+  WeightedMeanAndCovariance(mode, &mean, &cov);
+  const double sm = options_.pose_gate_min_sigma_m, sr = options_.pose_gate_min_sigma_rad;
+  const Eigen::Matrix3d s = cov + pose.covariance +
+                            Eigen::Vector3d(sm * sm, sm * sm, sr * sr).asDiagonal().toDenseMatrix();
+  const Eigen::Vector3d d(pose.pose.x_m - mean.x_m, pose.pose.y_m - mean.y_m,
+                          WrapAngle(pose.pose.heading_rad - mean.heading_rad));
+  Eigen::LDLT<Eigen::Matrix3d> ldlt(s);
+  if (ldlt.info() != Eigen::Success) return false;
+  *d2 = d.dot(ldlt.solve(d));
+  return *d2 > options_.pose_gate_chi2 && consecutive_gated_ < options_.pose_gate_max_consecutive;
+}
+
+double ParticleFilter::ApplyPoseFactor(const PoseMeasurement& pose,
+                                       const Eigen::Matrix3d& information) {
+  const size_t n = particles_.size();
+  std::vector<double> d2(n);
+  for (size_t i = 0; i < n; ++i) {
+    const Pose2& p = particles_[i].pose;
+    const Eigen::Vector3d d(p.x_m - pose.pose.x_m, p.y_m - pose.pose.y_m,
+                            WrapAngle(p.heading_rad - pose.pose.heading_rad));
+    d2[i] = d.dot(information * d);
+  }
+  // Progressive correction (Oudjane & Musso 2000; adaptive tempering): a measurement much sharper
+  // than the particle cloud, or away from it, leaves no particle under its peak, and the robust
+  // factor would be flat (eps everywhere): the measurement would be taken for an outlier although
+  // only the particles are too sparse. The exponent is tempered by the largest beta in (0, 1] for
+  // which the Gaussian part alone, w_i exp(-beta d_i^2 / 2), keeps an ESS of at least
+  // pose_min_ess_fraction n; the next updates apply the rest.
+  const auto gaussian_ess = [&](double beta) {
+    double sum = 0.0, sum_sq = 0.0;
+    for (size_t i = 0; i < n; ++i) {
+      const double g = particles_[i].weight * std::exp(-0.5 * beta * d2[i]);
+      sum += g;
+      sum_sq += g * g;
+    }
+    return sum_sq > 0.0 ? sum * sum / sum_sq : 0.0;
+  };
+  const double target = options_.pose_min_ess_fraction * static_cast<double>(n);
+  double beta = 1.0;
+  if (gaussian_ess(1.0) < target) {
+    double lo = 0.0, hi = 1.0;
+    for (int it = 0; it < 40; ++it) {
+      const double mid = 0.5 * (lo + hi);
+      (gaussian_ess(mid) >= target ? lo : hi) = mid;
+    }
+    beta = lo;
+  }
+  const double eps = options_.pose_outlier_probability;
+  std::vector<double> w(n);
+  double sum = 0.0;
+  for (size_t i = 0; i < n; ++i) {
+    w[i] = particles_[i].weight * (eps + (1.0 - eps) * std::exp(-0.5 * beta * d2[i]));
+    sum += w[i];
+  }
+  if (!(sum > 0.0)) return 0.0;
+  for (double& x : w) x /= sum;
+  for (size_t i = 0; i < n; ++i) particles_[i].weight = w[i];
+  return beta;
 }
 
 Status ParticleFilter::Update(const LikelihoodFunction& likelihood,
-                              const std::vector<PoseHypothesis>& hypotheses) {
+                              const std::vector<PoseHypothesis>& hypotheses,
+                              const PoseMeasurement* pose) {
+  Eigen::Matrix3d pose_information = Eigen::Matrix3d::Zero();
+  if (pose != nullptr) {
+    Eigen::LLT<Eigen::Matrix3d> llt(pose->covariance);
+    if (llt.info() != Eigen::Success || !pose->covariance.allFinite() ||
+        !std::isfinite(pose->pose.x_m) || !std::isfinite(pose->pose.y_m) ||
+        !std::isfinite(pose->pose.heading_rad)) {
+      return Status::InvalidArgument(
+          "pose measurement with a non-finite value or a covariance that is not positive definite");
+    }
+    pose_information = llt.solve(Eigen::Matrix3d::Identity());
+  }
   for (const PoseHypothesis& h : hypotheses) {
     if (!(h.weight > 0.0) || !std::isfinite(h.weight) || !h.covariance.allFinite() ||
         !std::isfinite(h.mean.x_m) || !std::isfinite(h.mean.y_m)) {
@@ -239,6 +341,12 @@ Status ParticleFilter::Update(const LikelihoodFunction& likelihood,
   if (w_avg > 0.0) {
     for (size_t i = 0; i < n; ++i) particles_[i].weight *= l[i] / w_avg;
   }
+  double pose_d2 = 0.0;
+  const bool gated = pose != nullptr && GatesOut(*pose, &pose_d2);
+  const bool apply_pose = pose != nullptr && !gated;
+  consecutive_gated_ = gated ? consecutive_gated_ + 1 : 0;
+  double tempering = 0.0;
+  if (apply_pose) tempering = ApplyPoseFactor(*pose, pose_information);
   double sum_sq = 0.0;
   for (const Particle& p : particles_) sum_sq += p.weight * p.weight;
   const double ess = sum_sq > 0.0 ? 1.0 / sum_sq : 0.0;
@@ -284,6 +392,11 @@ Status ParticleFilter::Update(const LikelihoodFunction& likelihood,
   summary_.fast_average = w_fast_;
   summary_.injection_fraction = static_cast<double>(num_random) / static_cast<double>(n);
   summary_.resampled = resample;
+  summary_.pose_applied = apply_pose;
+  summary_.pose_gated = gated;
+  summary_.pose_mahalanobis_sq = pose_d2;
+  summary_.pose_tempering = tempering;
+  predicted_mode_mean_ = summary_.mean;
   return Status::Ok();
 }
 

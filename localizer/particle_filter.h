@@ -116,6 +116,11 @@ struct BeliefSummary {
   double fast_average = 0.0;           // AMCL w_fast after the last update.
   double injection_fraction = 0.0;     // Fraction of particles replaced by random ones this step.
   bool resampled = false;              // Whether the last update resampled.
+  bool pose_applied = false;           // The last update applied a pose measurement.
+  bool pose_gated = false;             // The last update's pose measurement was gated out.
+  double pose_mahalanobis_sq = 0.0;    // Its squared distance from the belief (when gated or
+                                       // tested against a converged belief), 3 DoF.
+  double pose_tempering = 0.0;         // beta of the applied factor (1: the full measurement).
 };
 
 // Likelihood p(z | x) of the current observation at a particle pose; must return a finite value
@@ -130,6 +135,24 @@ struct PoseHypothesis {
   Pose2 mean;
   Eigen::Matrix3d covariance = Eigen::Matrix3d::Identity();  // Of (x_m, y_m, heading_rad).
   double weight = 1.0;                                       // Relative, > 0.
+};
+
+// A metric pose measurement z = (x, y, heading) of the rover with its covariance, e.g. a PnP pose
+// (pnp.h) projected to the ground plane. Update() multiplies each particle's weight by the robust
+// factor
+//
+//   f(x) = eps + (1 - eps) exp(-d(x)^T S^-1 d(x) / 2),   d(x) = (x - z_x, y - z_y, wrap(h - z_h)),
+//
+// with eps = Options::pose_outlier_probability and S = `covariance` (the exponent tempered when the
+// particles cannot carry the whole measurement at once, see pose_min_ess_fraction): a Gaussian
+// measurement next to
+// the image-similarity likelihood, in a mixture with "the measurement is wrong, only the similarity
+// speaks" (eps), so that one wrong PnP cannot wipe out the belief. Once the belief has converged,
+// a measurement whose Mahalanobis distance from the belief's predicted mode exceeds
+// Options::pose_gate_chi2 is gated out (not applied).
+struct PoseMeasurement {
+  Pose2 pose;
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Identity();  // Of (x_m, y_m, heading_rad); SPD.
 };
 
 class ParticleFilter {
@@ -161,6 +184,20 @@ class ParticleFilter {
     double converged_max_heading_std_rad = 0.1;  // ... and a heading std below this, rad.
     double converged_min_consistency = 0.3;      // ... and w_avg / w_slow at least this.
     int converged_min_updates = 3;               // ... and at least this many updates since init.
+    // Pose measurements (PoseMeasurement).
+    double pose_outlier_probability = 0.01;  // eps of the robust factor, in (0, 1].
+    double pose_gate_chi2 = 16.27;           // Gate once converged: d^2 (3 DoF) above this is
+                                             // ignored (16.27: chi-square 99.9 %), > 0.
+    // The gate's covariance is the belief mode's plus the measurement's plus these floors, so that
+    // a particle cloud narrower than the true error does not reject good measurements.
+    double pose_gate_min_sigma_m = 0.1;      // m, >= 0.
+    double pose_gate_min_sigma_rad = 0.035;  // rad, >= 0.
+    // Progressive correction: the factor's exponent is tempered (times beta in (0, 1]) so that the
+    // ESS after it stays at least this fraction of n, in (0, 1] (BeliefSummary::pose_tempering).
+    double pose_min_ess_fraction = 0.05;
+    int pose_gate_max_consecutive = 3;  // After this many gated-out measurements in a row
+                                        // the next one is applied (the belief, not the
+                                        // sensor, may be wrong), >= 0.
 
     // Returns OK or InvalidArgument naming the first bad field.
     Status Check() const;
@@ -189,8 +226,13 @@ class ParticleFilter {
   // With `hypotheses` (may be empty), half of the injected particles are drawn from them instead of
   // uniformly over the map, and options.proposal_fraction of every resampled set is drawn from
   // them.
+  //
+  // With `pose` (may be null), the weights are also multiplied by the robust Gaussian factor of
+  // PoseMeasurement unless the gate rejects it (BeliefSummary::pose_gated). The AMCL averages and
+  // the consistency use `likelihood` alone, so that a sharp pose factor does not make them jump.
   Status Update(const LikelihoodFunction& likelihood,
-                const std::vector<PoseHypothesis>& hypotheses = {});
+                const std::vector<PoseHypothesis>& hypotheses = {},
+                const PoseMeasurement* pose = nullptr);
 
   // The summary after the last Update() (or initialization).
   const BeliefSummary& Summary() const { return summary_; }
@@ -201,6 +243,12 @@ class ParticleFilter {
   // Recomputes the summary (modes, mean, covariance, flags) from the current particles.
   BeliefSummary Summarize() const;
 
+  // Whether the next Update() would gate `pose` out: the belief has converged and the squared
+  // Mahalanobis distance *d2 between `pose` and the predicted top mode (covariance: the mode's +
+  // the measurement's + the gate floors) exceeds pose_gate_chi2, and fewer than
+  // pose_gate_max_consecutive measurements in a row were gated out before.
+  bool GatesOut(const PoseMeasurement& pose, double* d2) const;
+
  private:
   double Uniform01();
   double Normal();
@@ -208,6 +256,8 @@ class ParticleFilter {
   void LowVarianceResample(int num_random, const std::vector<PoseHypothesis>& hypotheses);
   Pose2 SampleHypothesis(const std::vector<PoseHypothesis>& hypotheses, double total_weight);
   void ResetAverages();
+  // Multiplies the weights by the (tempered) robust factor of `pose`; returns beta.
+  double ApplyPoseFactor(const PoseMeasurement& pose, const Eigen::Matrix3d& information);
 
   Options options_;
   MapBounds bounds_;
@@ -219,6 +269,8 @@ class ParticleFilter {
   double w_fast_ = 0.0;
   double last_consistency_ = 1.0;
   bool localized_once_ = false;  // The belief has had a dominant mode since initialization.
+  Pose2 predicted_mode_mean_;    // The top mode's mean carried through Predict().
+  int consecutive_gated_ = 0;    // Pose measurements gated out in a row.
   bool has_cached_normal_ = false;
   double cached_normal_ = 0.0;
 };

@@ -95,6 +95,14 @@ TEST(ParticleFilter, CheckNamesTheBadField) {
   o = ParticleFilter::Options();
   o.q_forward_m2_per_m = -1.0;
   EXPECT_FALSE(o.Check().ok());
+  o = ParticleFilter::Options();
+  o.pose_outlier_probability = 0.0;
+  s = o.Check();
+  EXPECT_NE(s.message().find("pose_outlier_probability"), std::string::npos) << s.message();
+  o = ParticleFilter::Options();
+  o.pose_gate_chi2 = 0.0;
+  s = o.Check();
+  EXPECT_NE(s.message().find("pose_gate_chi2"), std::string::npos) << s.message();
 }
 
 TEST(ParticleFilter, WrapAndCompose) {
@@ -356,6 +364,101 @@ TEST(ParticleFilter, KidnappedRoverRecovers) {
     EXPECT_GT(reconverged_after, 0) << "seed " << seed;
     EXPECT_LE(reconverged_after, 15) << "seed " << seed;
   }
+}
+
+// Image similarity alone: a coarse bump in position around the truth, nothing about the heading.
+LikelihoodFunction PositionOnly(const Pose2& truth, double sigma_m) {
+  return [=](const Pose2& p) {
+    const double d2 = std::pow(p.x_m - truth.x_m, 2) + std::pow(p.y_m - truth.y_m, 2);
+    return 0.01 + std::exp(-0.5 * d2 / (sigma_m * sigma_m));
+  };
+}
+
+PoseMeasurement Measured(const Pose2& pose, double sigma_m, double sigma_rad) {
+  PoseMeasurement m;
+  m.pose = pose;
+  m.covariance =
+      Eigen::Vector3d(sigma_m * sigma_m, sigma_m * sigma_m, sigma_rad * sigma_rad).asDiagonal();
+  return m;
+}
+
+// Issue 14 item 2: odometry whose heading is biased (+0.01 rad per step: 17 deg over the run)
+// against an exact metric pose. The fused belief holds the measured heading; without the
+// measurement it follows the odometry.
+TEST(ParticleFilter, FusedPoseMeasurementHoldsTheHeadingAgainstBiasedOdometry) {
+  for (uint64_t seed = 1; seed <= 3; ++seed) {
+    for (const bool fused : {true, false}) {
+      ParticleFilter pf(TestOptions(seed), kMap);
+      ASSERT_TRUE(
+          pf.InitializeGaussian({20, 20, 0.5}, Eigen::Vector3d(1, 1, 0.04).asDiagonal()).ok());
+      Rover rover(seed + 400, {20, 20, 0.5});
+      double worst_rad = 0.0, sum_rad = 0.0;
+      for (int k = 1; k <= 30; ++k) {
+        OdometryIncrement u = rover.Step(0.2, 0.0);
+        u.dheading_rad += 0.01;
+        pf.Predict(u);
+        const PoseMeasurement m = Measured(rover.truth, 0.03, 0.005);
+        ASSERT_TRUE(pf.Update(PositionOnly(rover.truth, 1.0), {}, fused ? &m : nullptr).ok());
+        EXPECT_EQ(pf.Summary().pose_applied, fused);
+        if (k > 10) {
+          worst_rad = std::max(worst_rad, std::abs(WrapAngle(pf.Summary().mean.heading_rad -
+                                                             rover.truth.heading_rad)));
+        }
+      }
+      if (fused) {
+        // The measurement's own sigma is 0.29 deg; the odometry pulls 0.57 deg a step away.
+        EXPECT_LT(sum_rad, 0.4 * kPi / 180) << "seed " << seed << ", mean of steps 11-30";
+        EXPECT_LT(worst_rad, 1.0 * kPi / 180) << "seed " << seed;
+        EXPECT_LT(PositionError(pf.Summary().mean, rover.truth), 0.05) << "seed " << seed;
+      } else {
+        EXPECT_GT(worst_rad, 5 * kPi / 180) << "seed " << seed << ": the odometry's bias shows";
+      }
+    }
+  }
+}
+
+// A wrong metric pose (2 m and 30 deg off) far from a converged belief is gated out and changes
+// nothing; a wrong pose that persists is taken after pose_gate_max_consecutive rejections.
+TEST(ParticleFilter, WrongPoseFarFromAConvergedBeliefIsGatedOut) {
+  ParticleFilter pf(TestOptions(7), kMap);
+  Rover rover(7, {30, 30, 1.0});
+  for (int k = 1; k <= 10; ++k) {
+    pf.Predict(rover.Step(0.3, 0.02));
+    const PoseMeasurement m = Measured(rover.truth, 0.03, 0.005);
+    ASSERT_TRUE(pf.Update(Bumps({rover.truth}, 2.0, 0.01), Suggestions({rover.truth}), &m).ok());
+  }
+  ASSERT_TRUE(pf.Summary().converged);
+  const int max_gated = pf.options().pose_gate_max_consecutive;
+  for (int k = 1; k <= max_gated + 1; ++k) {
+    pf.Predict(rover.Step(0.3, 0.02));
+    Pose2 wrong = rover.truth;
+    wrong.x_m += 2.0;
+    wrong.heading_rad += 0.5;
+    const PoseMeasurement m = Measured(wrong, 0.03, 0.005);
+    double d2 = 0.0;
+    const bool gated = pf.GatesOut(m, &d2);
+    EXPECT_GT(d2, pf.options().pose_gate_chi2);
+    ASSERT_TRUE(pf.Update(Bumps({rover.truth}, 2.0, 0.01), {}, &m).ok());
+    const BeliefSummary& s = pf.Summary();
+    EXPECT_EQ(s.pose_gated, gated);
+    if (k <= max_gated) {
+      EXPECT_TRUE(s.pose_gated) << "update " << k;
+      EXPECT_FALSE(s.pose_applied);
+      EXPECT_LT(PositionError(s.mean, rover.truth), 0.15) << "update " << k;
+      EXPECT_LT(std::abs(WrapAngle(s.mean.heading_rad - rover.truth.heading_rad)), 0.05);
+    } else {
+      EXPECT_FALSE(s.pose_gated) << "a persistent disagreement is taken";
+      EXPECT_TRUE(s.pose_applied);
+    }
+  }
+  // A right pose is not gated.
+  pf.Predict(rover.Step(0.3, 0.02));
+  double d2 = 0.0;
+  EXPECT_FALSE(pf.GatesOut(Measured(rover.truth, 0.03, 0.005), &d2));
+  // A covariance that is not positive definite is refused.
+  PoseMeasurement bad = Measured(rover.truth, 0.03, 0.005);
+  bad.covariance(2, 2) = -1.0;
+  EXPECT_FALSE(pf.Update(PositionOnly(rover.truth, 2.0), {}, &bad).ok());
 }
 
 }  // namespace
