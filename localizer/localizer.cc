@@ -226,6 +226,9 @@ Status ObservationModelOptions::Check() const {
   if (!(pnp_min_sigma_m > 0.0) || !(pnp_min_sigma_rad > 0.0)) {
     return Status::InvalidArgument("ObservationModelOptions.pnp_min_sigma_* must be > 0");
   }
+  if (!(pose_min_sigma_m > 0.0) || !(pose_min_sigma_rad > 0.0)) {
+    return Status::InvalidArgument("ObservationModelOptions.pose_min_sigma_* must be > 0");
+  }
   if (!(heading_sigma_rad >= 0.0)) {
     return Status::InvalidArgument("ObservationModelOptions.heading_sigma_rad >= 0");
   }
@@ -359,8 +362,18 @@ struct Localizer::Impl {
   std::optional<featuredb::ElevationModel> elevation;
   double median_ground_z = 0.0;
   double map_gsd_m = 0.0;
-  mutable std::mutex mutex;
-  mutable std::vector<TileSearch> tiles;
+  // Concurrent LocalizeImage() calls (issue 14 item 5): each tile's search data is prepared once,
+  // under its own std::once_flag, by the first query that needs it (the others wait for that tile
+  // only) and is immutable afterwards; the searches themselves are const and thread-safe
+  // (features::Matcher, PqSearcher, DescriptorCodec; the package reader locks internally). All
+  // other per-query state lives on the caller's stack.
+  struct TileSlot {
+    std::once_flag once;
+    TileSearch search;
+  };
+  size_t num_tiles = 0;
+  std::unique_ptr<TileSlot[]> tiles;                                       // num_tiles slots.
+  mutable std::mutex codecs_mutex;                                         // Guards shared_codecs.
   mutable std::map<std::string, features::DescriptorCodec> shared_codecs;  // By encoding.
 
   Status MatchScoreAndPose(const features::ImageFeatures& qf, int checks,
@@ -368,15 +381,18 @@ struct Localizer::Impl {
                            const std::optional<BirdsEyeView>& bev, const PriorRegion* prior,
                            LocalizationResult* out) const;
 
+  // Tile t's search data, prepared on first use (thread-safe; see TileSlot).
   Status PrepareTile(size_t t) const {
-    TileSearch& ts = tiles[t];
-    if (ts.ready) return ts.status;
-    ts.ready = true;
-    ts.status = PrepareTileUncached(t, &ts);
-    if (!ts.status.ok()) {
-      ts.status = ts.status.WithContext(reader.path() + ": tile " + std::to_string(t));
-    }
-    return ts.status;
+    TileSlot& slot = tiles[t];
+    std::call_once(slot.once, [&] {
+      TileSearch& ts = slot.search;
+      ts.status = PrepareTileUncached(t, &ts);
+      if (!ts.status.ok()) {
+        ts.status = ts.status.WithContext(reader.path() + ": tile " + std::to_string(t));
+      }
+      ts.ready = true;
+    });
+    return slot.search.status;
   }
 
   Status PrepareTileUncached(size_t t, TileSearch* ts) const {
@@ -485,15 +501,19 @@ struct Localizer::Impl {
     if (!view.codebook.empty()) {
       return features::DescriptorCodec::Load(encoding, view.codebook.data(), view.codebook.size());
     }
-    const auto cached = shared_codecs.find(encoding);
-    if (cached != shared_codecs.end()) return cached->second;
-    for (size_t u = 0; u < tiles.size(); ++u) {
+    {
+      std::lock_guard<std::mutex> lock(codecs_mutex);
+      const auto cached = shared_codecs.find(encoding);
+      if (cached != shared_codecs.end()) return cached->second;
+    }
+    for (size_t u = 0; u < num_tiles; ++u) {
       if (u == t) continue;
       HELIMAP_ASSIGN_OR_RETURN(featuredb::TileView other, reader.Tile(u));
       if (other.descriptor_encoding != view.descriptor_encoding || other.codebook.empty()) continue;
       HELIMAP_ASSIGN_OR_RETURN(
           features::DescriptorCodec codec,
           features::DescriptorCodec::Load(encoding, other.codebook.data(), other.codebook.size()));
+      std::lock_guard<std::mutex> lock(codecs_mutex);
       shared_codecs.emplace(encoding, codec);
       return codec;
     }
@@ -629,9 +649,10 @@ Expected<Localizer> Localizer::Open(const std::string& package_path,
     std::nth_element(gsds.begin(), gsds.begin() + gsds.size() / 2, gsds.end());
     impl->map_gsd_m = gsds[gsds.size() / 2];
   }
-  impl->tiles.resize(reader.num_tiles());
+  impl->num_tiles = reader.num_tiles();
+  impl->tiles = std::make_unique<Impl::TileSlot[]>(impl->num_tiles);
   HLOG(DEBUG) << package_path << ": " << impl->images.size() << " images, "
-              << impl->landmarks.size() << " landmarks, " << impl->tiles.size() << " tiles";
+              << impl->landmarks.size() << " landmarks, " << impl->num_tiles << " tiles";
   return Localizer(std::move(impl));
 }
 
@@ -695,8 +716,7 @@ Status Localizer::Impl::MatchScoreAndPose(const features::ImageFeatures& qf, int
   const int k_per_tile = o.matcher.ratio_test ? 2 : 1;
   std::vector<std::vector<TileCandidate>> cands(qf.keypoints.size());
   {
-    std::lock_guard<std::mutex> lock(m.mutex);
-    for (size_t t = 0; t < m.tiles.size(); ++t) {
+    for (size_t t = 0; t < m.num_tiles; ++t) {
       if (prior != nullptr && grid.num_cols > 0) {
         auto view = m.reader.Tile(t);
         if (!view.ok()) return view.status();
@@ -707,7 +727,7 @@ Status Localizer::Impl::MatchScoreAndPose(const features::ImageFeatures& qf, int
         if (std::hypot(dx, dy) > prior->radius_m) continue;
       }
       HELIMAP_RETURN_IF_ERROR(m.PrepareTile(t));
-      const TileSearch& ts = m.tiles[t];
+      const TileSearch& ts = m.tiles[t].search;
       if (!ts.matcher && !ts.pq) continue;
       ++r.num_tiles_searched;
       if (ts.used_prebuilt_index || ts.pq) ++r.num_tiles_prebuilt_index;
@@ -838,6 +858,8 @@ Status Localizer::Impl::MatchScoreAndPose(const features::ImageFeatures& qf, int
       px.push_back(p);
     }
     HELIMAP_ASSIGN_OR_RETURN(PnpResult pnp, EstimatePosePnp(pts, px, pnp_camera, o.pnp));
+    r.pnp_points_m = std::move(pts);
+    r.pnp_pixels = std::move(px);
     if (!pnp.success) {
       HLOG(DEBUG) << "no PnP pose: " << pnp.message;
     }
@@ -956,7 +978,8 @@ LikelihoodFunction MakeLikelihood(const LocalizationResult& result,
   const double inv2s2 = 0.5 / (options.sigma_m * options.sigma_m);
   const double floor = options.floor;
   const double lx = look_point_in_body.x(), ly = look_point_in_body.y();
-  const bool has_pnp = result.rover_pose.has_value() && options.pnp_weight > 0.0;
+  const bool has_pnp = result.rover_pose.has_value() && options.pnp_weight > 0.0 &&
+                       options.pose_fusion == PoseFusion::kLikelihoodTerm;
   Pose2 pnp_pose;
   Eigen::Matrix3d info = Eigen::Matrix3d::Zero();
   if (has_pnp) {
@@ -988,9 +1011,25 @@ LikelihoodFunction MakeLikelihood(const LocalizationResult& result,
   };
 }
 
+std::optional<PoseMeasurement> MakePoseMeasurement(const LocalizationResult& result,
+                                                   const ObservationModelOptions& options) {
+  if (!result.rover_pose || options.pose_fusion != PoseFusion::kMeasurement) return std::nullopt;
+  PoseMeasurement m;
+  m.pose = *result.rover_pose;
+  m.covariance = result.rover_pose_covariance;
+  const double sm2 = options.pose_min_sigma_m * options.pose_min_sigma_m;
+  m.covariance(0, 0) += sm2;
+  m.covariance(1, 1) += sm2;
+  m.covariance(2, 2) += options.pose_min_sigma_rad * options.pose_min_sigma_rad;
+  m.covariance = 0.5 * (m.covariance + m.covariance.transpose()).eval();
+  if (!m.covariance.allFinite()) return std::nullopt;
+  return m;
+}
+
 std::vector<PoseHypothesis> MakeHypotheses(const LocalizationResult& result,
                                            const Eigen::Vector2d& look_point_in_body,
-                                           const ObservationModelOptions& options) {
+                                           const ObservationModelOptions& options,
+                                           bool include_pose) {
   std::vector<PoseHypothesis> out;
   int offered = 0;
   for (const CandidateLocation& c : result.candidates) {
@@ -1012,7 +1051,7 @@ std::vector<PoseHypothesis> MakeHypotheses(const LocalizationResult& result,
     h.weight = options.candidate_hypothesis_weight * std::max(c.probability, 1e-3);
     out.push_back(h);
   }
-  if (result.rover_pose) {
+  if (result.rover_pose && include_pose) {
     PoseHypothesis h;
     h.mean = *result.rover_pose;
     h.covariance = result.rover_pose_covariance;

@@ -166,17 +166,24 @@ struct LocalizationResult {
   int num_tiles_compressed = 0;
   std::vector<CandidateLocation> candidates;  // Sorted by probability, descending.
   std::optional<PnpResult> pnp;               // Set when a PnP pose passed its thresholds.
-  std::optional<Pose2> rover_pose;            // From the PnP pose and the mount, else the
-                                              // ground-plane RANSAC pose when enabled.
-  int ground_ransac_inliers = 0;              // Inliers of the ground-plane pose (0: none).
+  // The 2D-3D matches PnP ran on (diagnostics, benchmarks): landmark positions in the map frame and
+  // their pixels in the rover image (undistorted in bird's-eye mode, where PnP's camera has no
+  // distortion). Empty when PnP did not run.
+  std::vector<Eigen::Vector3d> pnp_points_m;
+  std::vector<cv::Point2f> pnp_pixels;
+  std::optional<Pose2> rover_pose;  // From the PnP pose and the mount, else the
+                                    // ground-plane RANSAC pose when enabled.
+  int ground_ransac_inliers = 0;    // Inliers of the ground-plane pose (0: none).
   bool fast_pass = false;  // Decided by the fast first pass (FastPassOptions) on fewer points.
   Eigen::Matrix3d rover_pose_covariance = Eigen::Matrix3d::Zero();
   LocalizationTimings timings;
 };
 
 // A localizer over one package. Open() maps the package and reads only its metadata and image
-// records; tiles' indices are loaded (or built) on first use. Thread-compatible: LocalizeImage()
-// may be called from one thread at a time.
+// records; tiles' indices are loaded (or built) on first use, once per tile. Thread-safe:
+// LocalizeImage() may be called concurrently on one localizer, and each call's result is the one
+// a sequential call would give (tests/localizer: LocalizerTest.ConcurrentQueriesGiveTheSequential
+// Results; queries per second at 1 and 2 threads: `bench_localizer throughput`).
 class Localizer {
  public:
   static Expected<Localizer> Open(const std::string& package_path, const LocalizerOptions& options);
@@ -209,13 +216,29 @@ class Localizer {
   std::unique_ptr<Impl> impl_;
 };
 
+// How a metric rover pose (PnP, or the ground-plane RANSAC) enters the filter.
+enum class PoseFusion {
+  // A Gaussian measurement of (x, y, heading) with the pose's own covariance plus the floors
+  // pose_min_sigma_*, multiplied into the weights next to the similarity likelihood, robust and
+  // gated (PoseMeasurement, particle_filter.h). Issue 14 item 2.
+  kMeasurement,
+  // The former model: an additive term pnp_weight N(x; pose, Sigma + pnp_min_sigma_*^2) inside
+  // the likelihood (kept for comparison; its 0.03 rad floor leaves the heading to odometry).
+  kLikelihoodTerm,
+};
+
 // The observation model: how likely an image observation is at a particle's pose.
 struct ObservationModelOptions {
-  double sigma_m = 2.0;             // Gaussian kernel between look points, metres.
-  double floor = 0.02;              // Likelihood where no candidate is near (robustness), >= 0.
-  double pnp_weight = 20.0;         // Weight of the PnP pose term relative to the similarity term.
-  double pnp_min_sigma_m = 0.2;     // Floors of the PnP pose uncertainty, metres ...
-  double pnp_min_sigma_rad = 0.03;  // ... and radians.
+  double sigma_m = 2.0;  // Gaussian kernel between look points, metres.
+  double floor = 0.02;   // Likelihood where no candidate is near (robustness), >= 0.
+  PoseFusion pose_fusion = PoseFusion::kMeasurement;  // How the metric pose enters.
+  // kMeasurement: floors added to the pose covariance (its first-order covariance does not see
+  // the map's own errors): metres and radians, > 0.
+  double pose_min_sigma_m = 0.03;
+  double pose_min_sigma_rad = 0.005;
+  double pnp_weight = 20.0;         // kLikelihoodTerm: weight of the pose term, >= 0.
+  double pnp_min_sigma_m = 0.2;     // Floors of the pose uncertainty of kLikelihoodTerm and of the
+  double pnp_min_sigma_rad = 0.03;  // pose hypothesis, metres and radians, > 0.
   // Heading kernel of a candidate term, exp((cos(d) - 1) / sigma^2) with d the difference between
   // the particle's heading and the candidate's observed heading; 0 ignores candidates' headings.
   // Also the heading spread of candidate hypotheses. A candidate's heading is good to 0.5 deg
@@ -228,7 +251,7 @@ struct ObservationModelOptions {
 };
 
 // likelihood(x) = floor + sum_i p(z | x_i) K(|look(x) - o_i|) H(heading(x) - h_i)
-//                 + pnp_weight N(x; pose_pnp, Sigma),
+//                 [+ pnp_weight N(x; pose_pnp, Sigma) with PoseFusion::kLikelihoodTerm],
 // where look(x) is where a rover at x looks (LookPointInBody, the ground ahead, not the rover's own
 // position), o_i the candidate's observed look point, h_i its observed heading, K a Gaussian of
 // sigma_m with peak 1, H the heading kernel (heading_sigma_rad; 1 when the candidate has no heading
@@ -238,12 +261,18 @@ LikelihoodFunction MakeLikelihood(const LocalizationResult& result,
                                   const Eigen::Vector2d& look_point_in_body,
                                   const ObservationModelOptions& options);
 
-// Pose suggestions for the filter (sensor resetting): the PnP pose, when there is one, and the
-// rover poses implied by the best `max_candidate_hypotheses` candidates with a heading (the rover
-// placed so that its look point lands on o_i with heading h_i).
+// The metric pose of `result` (PnP, else the ground-plane RANSAC) as a filter measurement, its
+// covariance plus the pose_min_sigma_* floors; nothing without a pose or with kLikelihoodTerm.
+std::optional<PoseMeasurement> MakePoseMeasurement(const LocalizationResult& result,
+                                                   const ObservationModelOptions& options);
+
+// Pose suggestions for the filter (sensor resetting): the PnP pose, when there is one and
+// `include_pose`, and the rover poses implied by the best `max_candidate_hypotheses` candidates
+// with a heading (the rover placed so that its look point lands on o_i with heading h_i).
 std::vector<PoseHypothesis> MakeHypotheses(const LocalizationResult& result,
                                            const Eigen::Vector2d& look_point_in_body,
-                                           const ObservationModelOptions& options);
+                                           const ObservationModelOptions& options,
+                                           bool include_pose = true);
 
 }  // namespace localizer
 }  // namespace helimap

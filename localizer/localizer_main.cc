@@ -81,6 +81,14 @@ void AddCommon(ArgParser* args) {
   args->AddFlag("no-ground-ransac",
                 "skip the ratio-free ground-plane pose fallback (bird's-eye mode, used when PnP "
                 "finds no pose)");
+  args->AddOption("pnp-solver", "PnP minimal solver / RANSAC: epnp | sqpnp | ippe | ap3p | usac",
+                  PnpSolverName(d.pnp.solver));
+  args->AddOption("pnp-refine", "PnP polish on the inliers: lm | vvs | none",
+                  PnpRefinementName(d.pnp.refinement));
+  args->AddOption(
+      "similarity-score",
+      "map image score: hausdorff (the paper's 1 / (1 + h)) | inliers (n / (1 + h))",
+      d.similarity.score == ImageSimilarityScorer::Score::kHausdorff ? "hausdorff" : "inliers");
 }
 
 // Camera defaults: a JSON next to the images (../cameras.json), else required.
@@ -131,6 +139,17 @@ Expected<LocalizerOptions> OptionsFor(const ArgParser& args, const std::string& 
       return Status::InvalidArgument(std::string("--") + name + " out of range");
     }
     *field = static_cast<int>(v);
+  }
+  HELIMAP_ASSIGN_OR_RETURN(o.pnp.solver, PnpSolverFromName(args.Get("pnp-solver")));
+  HELIMAP_ASSIGN_OR_RETURN(o.pnp.refinement, PnpRefinementFromName(args.Get("pnp-refine")));
+  const std::string score = args.Get("similarity-score");
+  if (score == "hausdorff") {
+    o.similarity.score = ImageSimilarityScorer::Score::kHausdorff;
+  } else if (score == "inliers") {
+    o.similarity.score = ImageSimilarityScorer::Score::kInliers;
+  } else {
+    return Status::InvalidArgument("--similarity-score must be hausdorff or inliers, not '" +
+                                   score + "'");
   }
   o.estimate_pose = !args.Flag("no-pnp");
   o.fast_pass.enabled = !args.Flag("no-fast-pass");
@@ -289,6 +308,10 @@ int RunSequence(int argc, const char* const* argv) {
   args.AddOption("mode-radius",
                  "particles within this of a mode peak form the mode, metres "
                  "(default: twice the cell)");
+  args.AddOption("pose-fusion",
+                 "how the metric pose enters the filter: measurement (a gated, robust Gaussian "
+                 "factor) | likelihood (the former additive term)",
+                 "measurement");
   if (Status s = args.Parse(argc, argv, 2); !s.ok()) return ExitWithError(kProgram, s);
   if (args.help_requested()) {
     std::cout << args.Help();
@@ -327,6 +350,13 @@ int RunSequence(int argc, const char* const* argv) {
     if (!v.ok()) return ExitWithError(kProgram, v.status());
     *field = *v;
   }
+  if (args.Get("pose-fusion") == "likelihood") {
+    to.observation.pose_fusion = PoseFusion::kLikelihoodTerm;
+  } else if (args.Get("pose-fusion") != "measurement") {
+    return ExitWithError(
+        kProgram, Status::InvalidArgument("--pose-fusion must be measurement or likelihood, not '" +
+                                          args.Get("pose-fusion") + "'"));
+  }
   if (args.Has("mode-cell") && !args.Has("mode-radius")) {
     to.filter.mode_radius_m = 2.0 * to.filter.mode_cell_m;
   }
@@ -347,7 +377,7 @@ int RunSequence(int argc, const char* const* argv) {
   const size_t steps = std::min(frames->size(), odo->size());
   std::ostringstream csv;
   csv << "step,x_m,y_m,z_m,heading_rad,var_x,var_y,var_heading,num_modes,converged,confidence,"
-         "localized,pnp_inliers,error_m,error_deg\n";
+         "localized,pnp_inliers,error_m,error_deg,ms\n";
   std::vector<cv::Mat> panels;
   const std::vector<size_t> snap = {0, std::min<size_t>(3, steps - 1),
                                     std::min<size_t>(8, steps - 1), steps - 1};
@@ -373,8 +403,8 @@ int RunSequence(int argc, const char* const* argv) {
         << loc->GroundHeight(s.mean.x_m, s.mean.y_m) << "," << s.mean.heading_rad << ","
         << s.covariance(0, 0) << "," << s.covariance(1, 1) << "," << s.covariance(2, 2) << ","
         << s.num_modes << "," << (s.converged ? 1 : 0) << "," << s.confidence << ","
-        << (r->localized ? 1 : 0) << "," << r->pnp_inliers << "," << err_m << "," << err_deg
-        << "\n";
+        << (r->localized ? 1 : 0) << "," << r->pnp_inliers << "," << err_m << "," << err_deg << ","
+        << r->timings.total_ms << "\n";
     HLOG(INFO) << "step " << k << ": " << (r->localized ? "localized" : "not localized")
                << ", modes " << s.num_modes << (s.converged ? ", converged" : "");
     if (args.Has("plot") && std::find(snap.begin(), snap.end(), k) != snap.end() &&

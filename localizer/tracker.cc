@@ -64,11 +64,15 @@ Expected<TrackStep> RoverTracker::Step(const OdometryIncrement* odometry, const 
   if (r.pnp) out.pnp_inliers = r.pnp->num_inliers;
   out.pnp_pose = r.rover_pose;
   if (r.localized || r.rover_pose) {
+    // A metric pose the gate rejects is not offered as a hypothesis either.
+    const std::optional<PoseMeasurement> pose = MakePoseMeasurement(r, options_.observation);
+    double d2 = 0.0;
+    const bool gated = pose && filter_.GatesOut(*pose, &d2);
     const std::vector<PoseHypothesis> hypotheses =
-        options_.use_hypotheses ? MakeHypotheses(r, look_, options_.observation)
+        options_.use_hypotheses ? MakeHypotheses(r, look_, options_.observation, !gated)
                                 : std::vector<PoseHypothesis>();
-    HELIMAP_RETURN_IF_ERROR(
-        filter_.Update(MakeLikelihood(r, look_, options_.observation), hypotheses));
+    HELIMAP_RETURN_IF_ERROR(filter_.Update(MakeLikelihood(r, look_, options_.observation),
+                                           hypotheses, pose ? &*pose : nullptr));
     out.updated = true;
   }
   // Without an update the stored summary predates the prediction; recompute it.

@@ -13,6 +13,7 @@
 #include <opencv2/imgproc.hpp>
 #include <optional>
 #include <random>
+#include <thread>
 
 #include "featuredb/package_reader.h"
 #include "featuredb/package_writer.h"
@@ -202,9 +203,17 @@ TEST_F(LocalizerTest, LocalizesAnObliqueQueryWithAMetricPose) {
   // oblique perspective query gives 0.39 m / 0.052 rad.
   EXPECT_LT(std::hypot(r->rover_pose->x_m - truth.x_m, r->rover_pose->y_m - truth.y_m), 0.5);
   EXPECT_LT(std::abs(WrapAngle(r->rover_pose->heading_rad - truth.heading_rad)), 0.07);
-  // The likelihood peaks at the truth, not 3 m away.
-  const auto lik = MakeLikelihood(*r, look, ObservationModelOptions());
+  // With the PnP pose as an additive likelihood term (the former model) the likelihood peaks at the
+  // truth, not 3 m away; by default the pose is a separate measurement, at the PnP pose.
+  ObservationModelOptions additive;
+  additive.pose_fusion = PoseFusion::kLikelihoodTerm;
+  const auto lik = MakeLikelihood(*r, look, additive);
   EXPECT_GT(lik(truth), 5.0 * lik({truth.x_m + 3.0, truth.y_m, truth.heading_rad}));
+  EXPECT_FALSE(MakePoseMeasurement(*r, additive).has_value());
+  const auto measured = MakePoseMeasurement(*r, ObservationModelOptions());
+  ASSERT_TRUE(measured.has_value());
+  EXPECT_EQ(measured->pose.x_m, r->rover_pose->x_m);
+  EXPECT_GE(measured->covariance(2, 2), 0.005 * 0.005);
   // A prior disc far from the map searches nothing (a single tile still overlaps) or fails
   // honestly; a blank image is "not localized", not an error.
   auto blank = loc->LocalizeImage(cv::Mat(480, 640, CV_8UC1, cv::Scalar(90)), cam, nullptr);
@@ -248,6 +257,62 @@ TEST_F(LocalizerTest, CandidateHeadingsFromTheBirdsEyeTransformAreUnbiased) {
               0.05);
   }
   EXPECT_LT(std::abs(sum_deg / n), 0.5);
+}
+
+// Issue 14 item 5: LocalizeImage() from two threads on one fresh localizer (so that both race to
+// build the tile's index) gives, query by query, exactly what sequential calls give.
+TEST_F(LocalizerTest, ConcurrentQueriesGiveTheSequentialResults) {
+  LocalizerOptions o;
+  o.mount = CameraMount{2.0, 40.0 * M_PI / 180.0, 0.3};
+  const CameraIntrinsics cam = Cam();
+  std::vector<cv::Mat> queries;
+  for (double heading_deg : {-150.0, -60.0, 0.0, 35.0, 100.0, 170.0}) {
+    const Pose2 truth{18.0 + heading_deg / 100.0, 21.0, heading_deg * M_PI / 180.0};
+    queries.push_back(Render(*texture_, cam, CamFromWorld(truth, 0.0, o.mount)));
+  }
+  const auto run = [&](int num_threads) {
+    std::vector<std::optional<LocalizationResult>> out(queries.size());
+    auto loc = Localizer::Open(*path_, o);
+    EXPECT_TRUE(loc.ok()) << loc.status().ToString();
+    if (!loc.ok()) return out;
+    const auto work = [&](int first) {
+      for (size_t i = first; i < queries.size(); i += num_threads) {
+        auto r = loc->LocalizeImage(queries[i], cam, nullptr);
+        if (r.ok()) out[i] = std::move(r).value();
+      }
+    };
+    std::vector<std::thread> threads;
+    for (int t = 0; t < num_threads; ++t) threads.emplace_back(work, t);
+    for (std::thread& t : threads) t.join();
+    return out;
+  };
+  const auto sequential = run(1);
+  const auto concurrent = run(2);
+  for (size_t i = 0; i < queries.size(); ++i) {
+    SCOPED_TRACE(i);
+    ASSERT_TRUE(sequential[i] && concurrent[i]);
+    const LocalizationResult& a = *sequential[i];
+    const LocalizationResult& b = *concurrent[i];
+    ASSERT_TRUE(a.localized);
+    EXPECT_EQ(a.localized, b.localized);
+    EXPECT_EQ(a.num_query_features, b.num_query_features);
+    EXPECT_EQ(a.num_matches, b.num_matches);
+    ASSERT_EQ(a.candidates.size(), b.candidates.size());
+    for (size_t c = 0; c < a.candidates.size(); ++c) {
+      EXPECT_EQ(a.candidates[c].image_id, b.candidates[c].image_id);
+      EXPECT_EQ(a.candidates[c].probability, b.candidates[c].probability);
+      EXPECT_EQ(a.candidates[c].num_inliers, b.candidates[c].num_inliers);
+    }
+    ASSERT_EQ(a.rover_pose.has_value(), b.rover_pose.has_value());
+    ASSERT_TRUE(a.rover_pose.has_value());
+    EXPECT_EQ(a.rover_pose->x_m, b.rover_pose->x_m);
+    EXPECT_EQ(a.rover_pose->y_m, b.rover_pose->y_m);
+    EXPECT_EQ(a.rover_pose->heading_rad, b.rover_pose->heading_rad);
+    EXPECT_EQ(a.pnp.has_value(), b.pnp.has_value());
+    if (a.pnp && b.pnp) {
+      EXPECT_EQ(a.pnp->num_inliers, b.pnp->num_inliers);
+    }
+  }
 }
 
 // The ratio-free ground-plane RANSAC (the fallback for a strong sun change) recovers the rover pose
