@@ -8,6 +8,10 @@
 //                            correctness, metric poses, per frame (no filter)
 //   bench_localizer sun [--work DIR] [--suns "AZ,EL;..."] [--seeds N] [--eqs none,luma,clahe]
 //                       [--hessian H --max-features N]           the sun-change table
+//   bench_localizer pnp --scene DIR --map MAP.hmap [--solvers ...] [--refinements ...]  PnP
+//                       solvers on the same matches (accuracy, time)
+//   bench_localizer throughput --scene DIR --map MAP.hmap [--threads 1,2]   queries per second of
+//                       one localizer shared by N threads
 // Knobs: --perspective, --sigma M, --heading-sigma RAD, --min-inliers N, --no-pnp, --no-hypotheses,
 // --particles N, --filter-seed N, --query-contrast none|clahe|lcn, --query-hessian H,
 // --query-max-features N, --max-candidates N, --ransac-px PX, --ratio R, --no-ground-ransac,
@@ -18,10 +22,13 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <iomanip>
 #include <iostream>
+#include <opencv2/core.hpp>
 #include <optional>
 #include <sstream>
+#include <thread>
 
 #include "base/cli.h"
 #include "base/file_util.h"
@@ -182,7 +189,9 @@ Expected<RunFigures> RunTraverse(const std::string& scene, const std::string& ma
     BeliefSummary b = st.belief;
     {  // The belief in the world frame.
       const Eigen::Vector3d w =
-          align.scale * align.R * Eigen::Vector3d(b.mean.x_m, b.mean.y_m, 0.0) + align.t;
+          align.scale * align.R *
+              Eigen::Vector3d(b.mean.x_m, b.mean.y_m, loc.GroundHeight(b.mean.x_m, b.mean.y_m)) +
+          align.t;
       b.mean.x_m = w.x();
       b.mean.y_m = w.y();
       b.mean.heading_rad = WrapAngle(b.mean.heading_rad + align.yaw_rad);
@@ -516,7 +525,9 @@ int RunHeading(int argc, const char* const* argv) {
     if (r->rover_pose) {
       ++poses;
       const Eigen::Vector3d w =
-          align->scale * align->R * Eigen::Vector3d(r->rover_pose->x_m, r->rover_pose->y_m, 0.0) +
+          align->scale * align->R *
+              Eigen::Vector3d(r->rover_pose->x_m, r->rover_pose->y_m,
+                              loc->GroundHeight(r->rover_pose->x_m, r->rover_pose->y_m)) +
           align->t;
       const Pose2& tp = (*truth)[k].pose;
       const double eh =
@@ -552,7 +563,9 @@ int RunHeading(int argc, const char* const* argv) {
       if (std::isnan(first)) first = e;
       const Eigen::Vector3d w =
           align->scale * align->R *
-              Eigen::Vector3d(c.observed_look_point_m.x(), c.observed_look_point_m.y(), 0.0) +
+              Eigen::Vector3d(
+                  c.observed_look_point_m.x(), c.observed_look_point_m.y(),
+                  loc->GroundHeight(c.observed_look_point_m.x(), c.observed_look_point_m.y())) +
           align->t;
       look_err_m.push_back(std::hypot(w.x() - lx, w.y() - ly));
       if (first_look) best_correct += look_err_m.back() < 0.5 ? 1 : 0;
@@ -670,6 +683,195 @@ int RunSun(int argc, const char* const* argv) {
   return 0;
 }
 
+// Issue 14 item 3: PnP solvers on the same 2D-3D matches. Each frame is localized once with the
+// defaults (its PnP input kept); every solver / refinement pair then runs on that input, and its
+// rover pose is scored against the truth (map frame aligned as `evaluate --map`).
+int RunPnp(int argc, const char* const* argv) {
+  ArgParser a("bench_localizer pnp", "PnP solvers and refinements on the same matches, per frame.");
+  a.AddOption("scene", "scene folder", "", true);
+  a.AddOption("map", "map package", "", true);
+  a.AddOption("solvers", "PnpSolver names", "epnp,sqpnp,ippe,ap3p,usac");
+  a.AddOption("refinements", "PnpRefinement names", "lm,vvs,none");
+  a.AddOption("repeat", "runs per frame and method, for the timing", "3");
+  AddKnobs(&a);
+  if (Status s = a.Parse(argc, argv, 2); !s.ok()) return ExitWithError(kProgram, s);
+  auto knobs = KnobsFrom(a, a.Get("scene"));
+  if (!knobs.ok()) return ExitWithError(kProgram, knobs.status());
+  auto camera = ReadCameraJson(a.Get("scene") + "/rover/cameras.json");
+  auto frames = ListImages(a.Get("scene") + "/rover/images");
+  auto truth = ReadPathCsv(a.Get("scene") + "/rover/path.csv");
+  auto align = AlignPackage(a.Get("scene"), a.Get("map"));
+  auto repeat = a.GetInt("repeat");
+  if (!camera.ok() || !frames.ok() || !truth.ok() || !align.ok() || !repeat.ok()) {
+    return ExitWithError(kProgram, Status::InvalidArgument("bad scene, map or --repeat"));
+  }
+  auto loc = Localizer::Open(a.Get("map"), knobs->loc);
+  if (!loc.ok()) return ExitWithError(kProgram, loc.status());
+  CameraIntrinsics pnp_camera = *camera;
+  if (knobs->loc.birds_eye) pnp_camera.distortion = {0, 0, 0, 0};
+  struct Method {
+    PnpOptions options;
+    std::string name;
+    std::vector<double> pos_m, head_deg, signed_deg, z_head, ms;
+    int poses = 0;
+  };
+  std::vector<Method> methods;
+  for (const std::string& sn : SplitComma(a.Get("solvers"))) {
+    for (const std::string& rn : SplitComma(a.Get("refinements"))) {
+      auto solver = PnpSolverFromName(sn);
+      auto refinement = PnpRefinementFromName(rn);
+      if (!solver.ok()) return ExitWithError(kProgram, solver.status());
+      if (!refinement.ok()) return ExitWithError(kProgram, refinement.status());
+      Method m;
+      m.options = knobs->loc.pnp;
+      m.options.solver = *solver;
+      m.options.refinement = *refinement;
+      m.name = sn + "+" + rn;
+      methods.push_back(std::move(m));
+    }
+  }
+  int frames_with_input = 0;
+  const size_t n = std::min(frames->size(), truth->size());
+  for (size_t k = 0; k < n; ++k) {
+    auto image = ReadImage((*frames)[k]);
+    if (!image.ok()) return ExitWithError(kProgram, image.status());
+    auto r = loc->LocalizeImage(*image, *camera, nullptr);
+    if (!r.ok()) return ExitWithError(kProgram, r.status());
+    if (r->pnp_points_m.empty()) continue;
+    ++frames_with_input;
+    const Pose2& tp = (*truth)[k].pose;
+    for (Method& m : methods) {
+      Expected<PnpResult> p = Status::Ok();
+      double ms = 1e30;
+      for (long long i = 0; i < std::max<long long>(1, *repeat); ++i) {
+        const auto t0 = std::chrono::steady_clock::now();
+        p = EstimatePosePnp(r->pnp_points_m, r->pnp_pixels, pnp_camera, m.options);
+        ms = std::min(
+            ms, std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
+                    .count());
+      }
+      if (!p.ok()) return ExitWithError(kProgram, p.status());
+      m.ms.push_back(ms);
+      if (!p->success) continue;
+      ++m.poses;
+      Pose2 pose;
+      Eigen::Matrix3d cov;
+      RoverPoseWithCovariance(p->cam_from_world, p->covariance, knobs->loc.mount, &pose, &cov);
+      const Eigen::Vector3d w =
+          align->scale * align->R *
+              Eigen::Vector3d(pose.x_m, pose.y_m, loc->GroundHeight(pose.x_m, pose.y_m)) +
+          align->t;
+      const double eh = WrapAngle(pose.heading_rad + align->yaw_rad - tp.heading_rad);
+      m.pos_m.push_back(std::hypot(w.x() - tp.x_m, w.y() - tp.y_m));
+      m.signed_deg.push_back(eh * 180.0 / kPi);
+      m.head_deg.push_back(std::abs(eh) * 180.0 / kPi);
+      m.z_head.push_back(std::abs(eh) / std::sqrt(std::max(cov(2, 2), 1e-12)));
+    }
+  }
+  auto pct = [](std::vector<double> v, double p) -> double {
+    if (v.empty()) return NAN;
+    std::sort(v.begin(), v.end());
+    return v[std::min(v.size() - 1, static_cast<size_t>(p / 100.0 * (v.size() - 1) + 0.5))];
+  };
+  std::printf("frames %zu, with a PnP input %d\n", n, frames_with_input);
+  std::printf("%-12s %6s %9s %9s %9s %9s %9s %8s %7s\n", "method", "poses", "pos_med", "pos_p95",
+              "hd_med", "hd_p95", "hd_mean", "|e|/sig", "ms_med");
+  for (const Method& m : methods) {
+    double mean = 0;
+    for (double x : m.signed_deg) mean += x;
+    mean /= std::max<size_t>(1, m.signed_deg.size());
+    std::printf("%-12s %6d %8.1fcm %8.1fcm %8.2fd %8.2fd %8.2fd %8.2f %7.2f\n", m.name.c_str(),
+                m.poses, 100 * pct(m.pos_m, 50), 100 * pct(m.pos_m, 95), pct(m.head_deg, 50),
+                pct(m.head_deg, 95), mean, pct(m.z_head, 50), pct(m.ms, 50));
+  }
+  std::printf(
+      "pos/hd = rover position / heading error against the truth; hd_mean = signed mean; |e|/sig = "
+      "median of |heading error| / the covariance's heading sigma (0.67 if the covariance is "
+      "right); ms = EstimatePosePnp alone (best of --repeat).\n");
+  return 0;
+}
+
+// Issue 14 item 5: queries per second of one Localizer shared by 1, 2, ... threads (the frames
+// dealt round-robin; OpenCV's own threads off, so that the figure is the localizer's scaling).
+// Each thread count opens a fresh localizer and the first query (index build) is timed apart.
+int RunThroughput(int argc, const char* const* argv) {
+  ArgParser a("bench_localizer throughput", "Queries per second of one localizer at N threads.");
+  a.AddOption("scene", "scene folder", "", true);
+  a.AddOption("map", "map package", "", true);
+  a.AddOption("threads", "thread counts", "1,2");
+  a.AddOption("frames", "rover frames queried per run", "30");
+  a.AddOption("rounds", "times the frames are queried per run", "2");
+  AddKnobs(&a);
+  if (Status s = a.Parse(argc, argv, 2); !s.ok()) return ExitWithError(kProgram, s);
+  auto knobs = KnobsFrom(a, a.Get("scene"));
+  if (!knobs.ok()) return ExitWithError(kProgram, knobs.status());
+  auto camera = ReadCameraJson(a.Get("scene") + "/rover/cameras.json");
+  auto frames = ListImages(a.Get("scene") + "/rover/images");
+  auto nf = a.GetInt("frames");
+  auto rounds = a.GetInt("rounds");
+  if (!camera.ok() || !frames.ok() || !nf.ok() || !rounds.ok()) {
+    return ExitWithError(kProgram, Status::InvalidArgument("bad scene, --frames or --rounds"));
+  }
+  std::vector<cv::Mat> images;
+  for (size_t k = 0; k < frames->size() && static_cast<long long>(k) < *nf; ++k) {
+    auto image = ReadImage((*frames)[k]);
+    if (!image.ok()) return ExitWithError(kProgram, image.status());
+    images.push_back(*image);
+  }
+  if (images.empty()) return ExitWithError(kProgram, Status::InvalidArgument("no frames"));
+  cv::setNumThreads(1);
+  std::printf("%-8s %8s %10s %10s %12s %10s\n", "threads", "queries", "wall_s", "q/s", "first_ms",
+              "localized");
+  double qps_1 = 0.0;
+  for (const std::string& tn : SplitComma(a.Get("threads"))) {
+    const int threads = std::max(1, std::atoi(tn.c_str()));
+    auto loc = Localizer::Open(a.Get("map"), knobs->loc);
+    if (!loc.ok()) return ExitWithError(kProgram, loc.status());
+    const auto t_first = std::chrono::steady_clock::now();
+    auto first = loc->LocalizeImage(images[0], *camera, nullptr);
+    if (!first.ok()) return ExitWithError(kProgram, first.status());
+    const double first_ms =
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_first)
+            .count();
+    const size_t total = images.size() * static_cast<size_t>(std::max<long long>(1, *rounds));
+    std::vector<int> localized(threads, 0);
+    std::vector<Status> errors(threads, Status::Ok());
+    const auto t0 = std::chrono::steady_clock::now();
+    std::vector<std::thread> pool;
+    for (int t = 0; t < threads; ++t) {
+      pool.emplace_back([&, t] {
+        for (size_t q = t; q < total; q += threads) {
+          auto r = loc->LocalizeImage(images[q % images.size()], *camera, nullptr);
+          if (!r.ok()) {
+            errors[t] = r.status();
+            return;
+          }
+          localized[t] += r->localized ? 1 : 0;
+        }
+      });
+    }
+    for (std::thread& t : pool) t.join();
+    const double wall_s =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    for (const Status& e : errors) {
+      if (!e.ok()) return ExitWithError(kProgram, e);
+    }
+    int loc_total = 0;
+    for (int l : localized) loc_total += l;
+    const double qps = static_cast<double>(total) / wall_s;
+    if (threads == 1) qps_1 = qps;
+    std::printf("%-8d %8zu %10.2f %10.2f %12.1f %6d/%zu", threads, total, wall_s, qps, first_ms,
+                loc_total, total);
+    if (threads > 1 && qps_1 > 0.0) std::printf("  (%.2fx the 1-thread rate)", qps / qps_1);
+    std::printf("\n");
+    std::fflush(stdout);
+  }
+  std::printf(
+      "q/s = queries / wall time after the first (index-building) query; OpenCV threads off; the "
+      "machine's other load counts against every row.\n");
+  return 0;
+}
+
 long PeakRssKb() {
   struct rusage u;
   getrusage(RUSAGE_SELF, &u);
@@ -751,7 +953,8 @@ int RunLatency(int argc, const char* const* argv) {
 
 int Main(int argc, const char* const* argv) {
   if (argc < 2) {
-    std::cerr << "usage: bench_localizer oracle|run|accuracy|latency|heading|sun [options]\n";
+    std::cerr << "usage: bench_localizer oracle|run|accuracy|latency|heading|sun|pnp|throughput "
+                 "[options]\n";
     return 2;
   }
   const std::string cmd = argv[1];
@@ -761,6 +964,8 @@ int Main(int argc, const char* const* argv) {
   if (cmd == "latency") return RunLatency(argc, argv);
   if (cmd == "heading") return RunHeading(argc, argv);
   if (cmd == "sun") return RunSun(argc, argv);
+  if (cmd == "pnp") return RunPnp(argc, argv);
+  if (cmd == "throughput") return RunThroughput(argc, argv);
   return ExitWithError(kProgram, Status::InvalidArgument("unknown command '" + cmd + "'"));
 }
 
