@@ -87,6 +87,11 @@ Status Run(const ArgParser& args) {
                                static_cast<int>(mc.height), mc.params));
   localizer::LocalizerOptions lo;
   lo.birds_eye = false;  // Nadir aerial queries against nadir aerial map images.
+  if (args.Get("similarity-score") == "inliers") {
+    lo.similarity.score = localizer::ImageSimilarityScorer::Score::kInliers;
+  } else if (args.Get("similarity-score") != "hausdorff") {
+    return Status::InvalidArgument("--similarity-score: hausdorff or inliers");
+  }
   HELIMAP_ASSIGN_OR_RETURN(localizer::Localizer loc,
                            localizer::Localizer::Open(args.Get("map"), lo));
 
@@ -167,6 +172,8 @@ int main(int argc, char** argv) {
   args.AddOption("images", "folder of the frames", "", true);
   args.AddOption("within", "success radius, metres", "2");
   args.AddOption("max", "at most N queries (0 = all)", "0");
+  args.AddOption("similarity-score", "map image score: hausdorff (1 / (1 + h)) | inliers",
+                 "hausdorff");
   if (auto s = args.Parse(argc, argv, 1); !s.ok())
     return helimap::ExitWithError(helimap::kProgram, s);
   if (args.help_requested()) {

@@ -27,5 +27,5 @@ if [ ! -f "$full" ]; then
   "$build/bin/mapbuilder" build --images "$images" --out "$full" --work "$out/full.work" \
     >"$out/full.log" 2>&1
 fi
-"$build/bench/bench_caliterra_heldout" --full "$full" --map "$out/half.hmap" --images "$images" \
+"$build/bench/bench_caliterra_heldout" --full "$full" --map "$out/half.hmap" --images "$images" ${BENCH_ARGS:-} \
   --within 2

@@ -67,6 +67,9 @@ void AddKnobs(ArgParser* a) {
   a->AddOption("ratio", "ratio-test threshold", "0.8");
   a->AddFlag("no-ground-ransac", "no ratio-free ground-plane pose fallback when PnP has none");
   a->AddOption("ground-inliers", "its minimum inliers", "10");
+  a->AddOption("similarity-score", "map image score: hausdorff (1 / (1 + h)) | inliers",
+               "hausdorff");
+  a->AddOption("pnp-solver", "PnP solver of the localizer: epnp|sqpnp|ippe|ap3p|usac", "epnp");
 }
 
 struct Knobs {
@@ -101,6 +104,13 @@ Expected<Knobs> KnobsFrom(const ArgParser& a, const std::string& scene) {
   k.loc.ground_ransac.enabled = !a.Flag("no-ground-ransac");
   HELIMAP_ASSIGN_OR_RETURN(long long gi, a.GetInt("ground-inliers"));
   k.loc.ground_ransac.min_inliers = static_cast<int>(gi);
+  const std::string score = a.Get("similarity-score");
+  if (score == "inliers") {
+    k.loc.similarity.score = ImageSimilarityScorer::Score::kInliers;
+  } else if (score != "hausdorff") {
+    return Status::InvalidArgument("--similarity-score: hausdorff or inliers, not '" + score + "'");
+  }
+  HELIMAP_ASSIGN_OR_RETURN(k.loc.pnp.solver, PnpSolverFromName(a.Get("pnp-solver")));
   k.track.use_hypotheses = !a.Flag("no-hypotheses");
   HELIMAP_ASSIGN_OR_RETURN(long long np, a.GetInt("particles"));
   HELIMAP_ASSIGN_OR_RETURN(long long fs, a.GetInt("filter-seed"));
