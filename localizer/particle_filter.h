@@ -21,6 +21,8 @@
 //    max(0, 1 - w_fast / w_slow) of the resampled set is drawn uniformly over the map, so a
 //    kidnapped rover recovers. The averages start once the belief first has a dominant mode: during
 //    global localization a low likelihood means "spread out", not "moved".
+//  - A metric pose (PnP) can enter Update() as a PoseMeasurement: a robust, gated Gaussian factor
+//    in (x, y, heading) multiplied into the weights beside the likelihood (issue 14; see below).
 //  - The belief is summarized by its modes (weighted grid histogram, local maxima with enough mass,
 //    non-maximum suppression), the mean and covariance of the strongest mode and of all particles,
 //    a converged flag and a confidence in [0, 1].
@@ -145,11 +147,10 @@ struct PoseHypothesis {
 //
 // with eps = Options::pose_outlier_probability and S = `covariance` (the exponent tempered when the
 // particles cannot carry the whole measurement at once, see pose_min_ess_fraction): a Gaussian
-// measurement next to
-// the image-similarity likelihood, in a mixture with "the measurement is wrong, only the similarity
-// speaks" (eps), so that one wrong PnP cannot wipe out the belief. Once the belief has converged,
-// a measurement whose Mahalanobis distance from the belief's predicted mode exceeds
-// Options::pose_gate_chi2 is gated out (not applied).
+// measurement next to the image-similarity likelihood, in a mixture with "the measurement is
+// wrong, only the similarity speaks" (eps), so that one wrong PnP cannot wipe out the belief. Once
+// the belief has converged, a measurement whose Mahalanobis distance from the belief's predicted
+// mode exceeds Options::pose_gate_chi2 is gated out (not applied).
 struct PoseMeasurement {
   Pose2 pose;
   Eigen::Matrix3d covariance = Eigen::Matrix3d::Identity();  // Of (x_m, y_m, heading_rad); SPD.
@@ -192,12 +193,13 @@ class ParticleFilter {
     // a particle cloud narrower than the true error does not reject good measurements.
     double pose_gate_min_sigma_m = 0.1;      // m, >= 0.
     double pose_gate_min_sigma_rad = 0.035;  // rad, >= 0.
-    // Progressive correction: the factor's exponent is tempered (times beta in (0, 1]) so that the
-    // ESS after it stays at least this fraction of n, in (0, 1] (BeliefSummary::pose_tempering).
+    // Progressive correction: the factor's exponent is tempered (times beta in (0, 1]) so that
+    // the ESS of its Gaussian part, w_i exp(-beta d_i^2 / 2), stays at least this fraction of n,
+    // in (0, 1] (BeliefSummary::pose_tempering).
     double pose_min_ess_fraction = 0.05;
-    int pose_gate_max_consecutive = 3;  // After this many gated-out measurements in a row
-                                        // the next one is applied (the belief, not the
-                                        // sensor, may be wrong), >= 0.
+    // After this many gated-out measurements in a row the next one is applied (the belief, not
+    // the sensor, may be wrong), >= 0.
+    int pose_gate_max_consecutive = 3;
 
     // Returns OK or InvalidArgument naming the first bad field.
     Status Check() const;
