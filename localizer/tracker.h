@@ -1,7 +1,9 @@
 // The rover's sequence loop: odometry prediction, one image observation, filter update, per step.
 //
 // RoverTracker glues a Localizer (one image against the map) to a ParticleFilter (the belief) with
-// the observation model of localizer.h (MakeLikelihood / MakeHypotheses). It is what the
+// the observation model of localizer.h (MakeLikelihood, MakePoseMeasurement: the metric pose as a
+// gated measurement, MakeHypotheses; a pose the filter's gate rejects is not offered as a
+// hypothesis either). It is what the
 // `localizer sequence` CLI, the end-to-end tests and the benchmark run, and what a rover
 // integrator calls once per frame:
 //
