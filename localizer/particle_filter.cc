@@ -323,8 +323,12 @@ Status ParticleFilter::Update(const LikelihoodFunction& likelihood,
     }
   }
   const size_t n = particles_.size();
-  std::vector<double> l(n);
-  for (size_t i = 0; i < n; ++i) {
+  // No likelihood: the observation has no image-similarity evidence (only, perhaps, a pose); the
+  // weights and the AMCL averages are left to the pose. A constant likelihood would instead read
+  // as "inconsistent with the belief" and inject random particles and drop the converged flag.
+  const bool has_likelihood = static_cast<bool>(likelihood);
+  std::vector<double> l(n, 1.0);
+  for (size_t i = 0; i < n && has_likelihood; ++i) {
     l[i] = likelihood(particles_[i].pose);
     if (!(l[i] >= 0.0) || !std::isfinite(l[i])) {
       std::ostringstream msg;
@@ -357,19 +361,25 @@ Status ParticleFilter::Update(const LikelihoodFunction& likelihood,
   // Until the belief has first concentrated, the likelihood is low because the particles are spread
   // everywhere, not because the rover was moved: the averages only start once it is localized, so
   // that w_slow does not remember the global-localization phase.
-  if (!localized_once_ || w_slow_ <= 0.0) {
+  if (!has_likelihood) {
+    // Nothing to average (see above).
+  } else if (!localized_once_ || w_slow_ <= 0.0) {
     w_slow_ = w_avg;
     w_fast_ = w_avg;
   } else {
     w_slow_ += options_.alpha_slow * (w_avg - w_slow_);
     w_fast_ += options_.alpha_fast * (w_avg - w_fast_);
   }
-  last_consistency_ =
-      w_slow_before > 0.0 ? std::min(1.0, w_avg / w_slow_before) : (w_avg > 0.0 ? 1.0 : 0.0);
+  if (has_likelihood) {
+    last_consistency_ =
+        w_slow_before > 0.0 ? std::min(1.0, w_avg / w_slow_before) : (w_avg > 0.0 ? 1.0 : 0.0);
+  }
   ++updates_since_init_;
 
   double inject = 0.0;
-  if (options_.alpha_slow > 0.0 && w_slow_ > 0.0) {
+  if (!has_likelihood) {
+    // No injection without similarity evidence.
+  } else if (options_.alpha_slow > 0.0 && w_slow_ > 0.0) {
     inject = std::max(0.0, 1.0 - w_fast_ / w_slow_);
   } else if (options_.alpha_slow > 0.0 && w_avg <= 0.0) {
     inject = 1.0;  // Nothing is consistent with the observation.
@@ -387,7 +397,7 @@ Status ParticleFilter::Update(const LikelihoodFunction& likelihood,
     localized_once_ = true;
   }
   summary_.effective_sample_size = ess;
-  summary_.average_likelihood = w_avg;
+  summary_.average_likelihood = has_likelihood ? w_avg : 0.0;
   summary_.slow_average = w_slow_;
   summary_.fast_average = w_fast_;
   summary_.injection_fraction = static_cast<double>(num_random) / static_cast<double>(n);

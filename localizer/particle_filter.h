@@ -232,6 +232,8 @@ class ParticleFilter {
   // With `pose` (may be null), the weights are also multiplied by the robust Gaussian factor of
   // PoseMeasurement unless the gate rejects it (BeliefSummary::pose_gated). The AMCL averages and
   // the consistency use `likelihood` alone, so that a sharp pose factor does not make them jump.
+  // An empty `likelihood` (an observation with a pose but no image-similarity evidence) leaves the
+  // weights to the pose and the averages, the consistency and the injection as they were.
   Status Update(const LikelihoodFunction& likelihood,
                 const std::vector<PoseHypothesis>& hypotheses = {},
                 const PoseMeasurement* pose = nullptr);

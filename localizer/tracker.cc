@@ -71,8 +71,12 @@ Expected<TrackStep> RoverTracker::Step(const OdometryIncrement* odometry, const 
     const std::vector<PoseHypothesis> hypotheses =
         options_.use_hypotheses ? MakeHypotheses(r, look_, options_.observation, !gated)
                                 : std::vector<PoseHypothesis>();
-    HELIMAP_RETURN_IF_ERROR(filter_.Update(MakeLikelihood(r, look_, options_.observation),
-                                           hypotheses, pose ? &*pose : nullptr));
+    // Without a strong map image the similarity likelihood would be its constant floor: no
+    // evidence, which the filter must not read as an inconsistent observation (with a pose only).
+    const bool similarity = r.localized || !pose;
+    HELIMAP_RETURN_IF_ERROR(filter_.Update(
+        similarity ? MakeLikelihood(r, look_, options_.observation) : LikelihoodFunction(),
+        hypotheses, pose ? &*pose : nullptr));
     out.updated = true;
   }
   // Without an update the stored summary predates the prediction; recompute it.

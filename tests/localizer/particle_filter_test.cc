@@ -428,6 +428,16 @@ TEST(ParticleFilter, WrongPoseFarFromAConvergedBeliefIsGatedOut) {
     ASSERT_TRUE(pf.Update(Bumps({rover.truth}, 2.0, 0.01), Suggestions({rover.truth}), &m).ok());
   }
   ASSERT_TRUE(pf.Summary().converged);
+  // A pose with no image-similarity evidence (empty likelihood: no strong map image) is not an
+  // inconsistent observation: the belief stays converged and nothing is injected.
+  for (int k = 1; k <= 3; ++k) {
+    pf.Predict(rover.Step(0.3, 0.02));
+    const PoseMeasurement m = Measured(rover.truth, 0.03, 0.005);
+    ASSERT_TRUE(pf.Update(LikelihoodFunction(), {}, &m).ok());
+    EXPECT_TRUE(pf.Summary().converged) << "update " << k;
+    EXPECT_EQ(pf.Summary().injection_fraction, 0.0);
+    EXPECT_LT(PositionError(pf.Summary().mean, rover.truth), 0.05);
+  }
   const int max_gated = pf.options().pose_gate_max_consecutive;
   for (int k = 1; k <= max_gated + 1; ++k) {
     pf.Predict(rover.Step(0.3, 0.02));
