@@ -104,10 +104,12 @@ TEST_F(RealChain, SequenceOnTiledMapConvergesAndEvaluates) {
                           "/rover/images --odometry " + s + "/rover/odometry.csv --out " + d +
                           "/track.csv --particles 2000";
   ASSERT_EQ(RunTool(cmd, d + "/sequence.log"), 0) << cmd;
-  ASSERT_EQ(RunTool(Bin("evaluate") + " --truth " + s + " --estimate " + d + "/track.csv --map " +
-                        d + "/tiled.hmap --json > " + d + "/eval.json 2>" + d + "/eval.err",
-                    d + "/eval.log"),
-            0)
+  // The subshell keeps evaluate's own redirections: RunTool redirects the command's output too.
+  ASSERT_EQ(
+      RunTool("(" + Bin("evaluate") + " --truth " + s + " --estimate " + d + "/track.csv --map " +
+                  d + "/tiled.hmap --json > " + d + "/eval.json 2>" + d + "/eval.err)",
+              d + "/eval.log"),
+      0)
       << "evaluate failed; its stderr: " << [&] {
            auto err = ReadFileToString(d + "/eval.err");
            return err.ok() ? *err : err.status().ToString();
