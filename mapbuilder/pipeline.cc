@@ -25,6 +25,7 @@
 #include "mapbuilder/model_completion.h"
 #include "mapbuilder/pair_matching.h"
 #include "mapbuilder/report.h"
+#include "mapbuilder/stage_cache.h"
 #include "mapbuilder/telemetry.h"
 
 namespace helimap {
@@ -87,52 +88,6 @@ BuildOptions DefaultBuildOptions() {
 }
 
 namespace {
-
-double Now() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
-
-std::string HexHash(const std::string& s) {
-  char buf[17];
-  std::snprintf(buf, sizeof(buf), "%016llx",
-                static_cast<unsigned long long>(Xxh3_64(s.data(), s.size())));
-  return buf;
-}
-
-// A completed stage: its hash and the JSON it wrote.
-struct StageState {
-  std::string dir;
-  bool force = false;
-  std::vector<StageTiming>* timings = nullptr;
-
-  std::string MarkerPath(const std::string& stage) const {
-    return dir + "/stage_" + stage + ".json";
-  }
-
-  // True (and the stored figures in *out) when `stage` completed with `hash`.
-  bool Done(const std::string& stage, const std::string& hash, json* out) const {
-    if (force) return false;
-    auto text = ReadFileToString(MarkerPath(stage));
-    if (!text.ok()) return false;
-    try {
-      json j = json::parse(*text);
-      if (j.value("hash", "") != hash || !j.value("complete", false)) return false;
-      if (out) *out = j;
-      timings->push_back({stage, j.value("seconds", 0.0), true});
-      return true;
-    } catch (const std::exception&) {
-      return false;
-    }
-  }
-  Status Complete(const std::string& stage, const std::string& hash, double seconds,
-                  json figures) const {
-    figures["hash"] = hash;
-    figures["complete"] = true;
-    figures["seconds"] = seconds;
-    timings->push_back({stage, seconds, false});
-    return WriteFileAtomically(MarkerPath(stage), figures.dump(1));
-  }
-};
 
 json GpsToJson(const std::optional<GpsFix>& g) {
   if (!g) return nullptr;
