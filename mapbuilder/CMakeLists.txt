@@ -19,7 +19,8 @@ set(HELIMAP_MAPBUILDER_PIPELINE OFF)
 if(TARGET helimap_colmap_db AND TARGET helimap_colmap_model AND TARGET helimap_featuredb AND
    TARGET helimap_features)
   set(HELIMAP_MAPBUILDER_PIPELINE ON)
-  list(APPEND _mb_srcs pipeline.cc stage_cache.cc feature_cache.cc pair_matching.cc model_merge.cc
+  list(APPEND _mb_srcs pipeline.cc stage_cache.cc stage_input.cc stage_features.cc
+    stage_matching.cc stage_mapper.cc stage_georef.cc stage_package.cc stage_report.cc feature_cache.cc pair_matching.cc model_merge.cc
     model_completion.cc)
   list(APPEND _mb_deps helimap_colmap_db helimap_colmap_model helimap_featuredb helimap_features)
 endif()
