@@ -12,6 +12,7 @@ helimap_add_test(mapbuilder matching SRCS matching_test.cc DEPS helimap_mapbuild
 if(HELIMAP_MAPBUILDER_PIPELINE)
   helimap_add_test(mapbuilder model_completion SRCS model_completion_test.cc
     DEPS helimap_mapbuilder)
+  helimap_add_test(mapbuilder stage_keys SRCS stage_keys_test.cc DEPS helimap_mapbuilder)
   helimap_add_test(mapbuilder pipeline SRCS pipeline_test.cc DEPS helimap_mapbuilder TIMEOUT 900)
 endif()
 if(HELIMAP_MAPBUILDER_PIPELINE)
