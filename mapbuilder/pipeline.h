@@ -1,7 +1,9 @@
 // The map builder pipeline: aerial stills or a video -> COLMAP SfM -> geo-registered CGM package.
 //
-// Stages, each writing its output into the work folder and then a marker `stage_<name>.json`
-// holding a hash of the options and inputs it depended on:
+// Stages (one file each, mapbuilder/stage_*.cc, declared in mapbuilder/stages.h), each writing its
+// output into the work folder and then a marker `stage_<name>.json` holding its key: a hash of the
+// previous stage's key and of the serialized options it reads (for input also the input files'
+// names, sizes and modification times):
 //   input     list the stills (or select video keyframes), EXIF / telemetry GPS, intrinsics priors
 //             -> images.json (and keyframes/ for a video)
 //   features  the shared extractor (default SURF on globally equalized luma, as the papers) ->
@@ -9,7 +11,8 @@
 //             images, keypoints, quantized descriptors)
 //   matching  pair selection, the shared matcher (FLANN kd-tree, ratio test, mutual check),
 //             OpenCV RANSAC verification -> database.db matches + two_view_geometries
-//   mapper    `colmap mapper` with nadir-survey options -> sparse/N (largest model kept)
+//   mapper    `colmap mapper` with nadir-survey options -> sparse/N (largest model first)
+//   complete  merge of the mapper's models and rescue of left-out images -> complete/
 //   georef    GPS -> ENU (GeographicLib), RANSAC + Ceres similarity, or gravity alignment and a
 //             metric scale hint without GPS -> model_georef/ + georef.json
 //   package   landmarks with tracks and representative descriptors -> the featuredb package
