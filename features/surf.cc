@@ -4,16 +4,15 @@
 #include "features/surf.h"
 
 #include <algorithm>
-#include <atomic>
 #include <cassert>
 #include <cmath>
 #include <cstdint>
 #include <functional>
 #include <opencv2/core/utility.hpp>
 #include <string>
-#include <thread>
 #include <utility>
 
+#include "base/parallel.h"
 #include "features/surf_internal.h"
 
 namespace helimap::features {
@@ -37,16 +36,7 @@ void RunTasks(int num_tasks, int num_threads, const std::function<void(int)>& ta
     });
     return;
   }
-  std::atomic<int> next{0};
-  auto worker = [&]() {
-    for (int i = next.fetch_add(1); i < num_tasks; i = next.fetch_add(1)) task(i);
-  };
-  const int extra = std::min(num_threads, num_tasks) - 1;
-  std::vector<std::thread> threads;
-  threads.reserve(extra);
-  for (int t = 0; t < extra; ++t) threads.emplace_back(worker);
-  worker();
-  for (auto& thread : threads) thread.join();
+  ParallelFor(num_tasks, num_threads, task);  // The tree's one thread pool (base/parallel.h).
 }
 
 // ---------------------------------------------------------------------------------------------
