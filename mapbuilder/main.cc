@@ -32,7 +32,10 @@ void PrintModels(const BuildReport& r) {
     std::printf(")%s\n", c.merged ? "" : ", not merged");
     for (const auto& p : c.placements) {
       if (p.model == 0) continue;
-      if (p.placed) {
+      if (p.placed && p.placed_by == "bridges") {
+        std::printf("  model %d (%lld images) placed by %d landmarks shared with the map, merged\n",
+                    p.model, p.num_images, p.num_bridges);
+      } else if (p.placed) {
         std::printf("  model %d (%lld images) placed by GPS (RMS %.2f m) and merged\n", p.model,
                     p.num_images, p.gps_rms_m);
       } else {
@@ -47,6 +50,9 @@ void PrintModels(const BuildReport& r) {
   if (c.rescue_ran) {
     std::printf("rescue:       %lld new pairs, %lld verified; %d -> %d images registered\n",
                 c.rescue_pairs, c.rescue_verified, c.registered_merged, c.registered_final);
+    if (!c.rescue_failure.empty()) {
+      std::printf("  rescue mapper failed, map kept without it: %s\n", c.rescue_failure.c_str());
+    }
   }
 }
 
@@ -91,13 +97,9 @@ void PrintSummary(const BuildReport& r) {
   PrintNotInMap(r);
 }
 
-int Build(int argc, const char* const* argv) {
-  const BuildOptions d = DefaultBuildOptions();
-  ArgParser args("mapbuilder build",
-                 "Builds a copter-generated map package from aerial stills (--images) or a video "
-                 "(--video):\nfeatures -> pairs -> matching + verification -> colmap mapper -> "
-                 "geo-registration -> package + report.\nStage outputs stay in --work; re-running "
-                 "the same command resumes after the last completed stage.");
+// Every option of `mapbuilder build`, with the defaults of `d`.
+void DeclareBuildOptions(const BuildOptions& d, ArgParser* parser) {
+  ArgParser& args = *parser;
   args.AddOption("images", "folder of stills (JPEG, PNG, TIFF incl. 16-bit; EXIF GPS/focal used)");
   args.AddOption("video", "video file (mp4, avi, ...); keyframes chosen by overlap and sharpness");
   args.AddOption("telemetry",
@@ -172,6 +174,16 @@ int Build(int argc, const char* const* argv) {
   args.AddOption("rescue-neighbors", "rescue: nearest images by GPS paired with a left-out image",
                  std::to_string(d.completion.rescue_neighbors));
   args.AddFlag("force", "ignore completed stages and run everything again");
+}
+
+int Build(int argc, const char* const* argv) {
+  const BuildOptions d = DefaultBuildOptions();
+  ArgParser args("mapbuilder build",
+                 "Builds a copter-generated map package from aerial stills (--images) or a video "
+                 "(--video):\nfeatures -> pairs -> matching + verification -> colmap mapper -> "
+                 "geo-registration -> package + report.\nStage outputs stay in --work; re-running "
+                 "the same command resumes after the last completed stage.");
+  DeclareBuildOptions(d, &args);
   if (Status s = args.Parse(argc, argv, 2); !s.ok()) return ExitWithError(kProgram, s);
   if (args.help_requested()) {
     std::cout << args.Help();

@@ -161,7 +161,8 @@ std::set<uint32_t> ImageIds(const colmap::Reconstruction& r) {
 
 // Rescue pass: the mapper continues from `model_dir` with a lower registration threshold.
 Expected<std::string> ContinueMapper(const CompletionInput& in, const CompletionOptions& o,
-                                     const std::string& model_dir, int registered_before) {
+                                     const std::string& model_dir, int registered_before,
+                                     CompletionResult* result) {
   const std::string out = in.work_dir + "/complete/rescued";
   HELIMAP_RETURN_IF_ERROR(FreshDir(out));
   MapperOptions mapper = in.mapper;
@@ -174,6 +175,7 @@ Expected<std::string> ContinueMapper(const CompletionInput& in, const Completion
   Status run = RunColmapTool("mapper", args, in.work_dir + "/complete/rescue_mapper.log", mapper);
   if (!run.ok()) {
     HLOG(WARNING) << "rescue: " << run.message() << "; keeping the map without it";
+    result->rescue_failure = run.message();
     return model_dir;
   }
   const std::string rescued = ModelIn(out);
@@ -225,7 +227,7 @@ Expected<CompletionResult> CompleteModels(const CompletionInput& in, const Compl
   if (o.rescue && registered < in.num_images) {
     HELIMAP_ASSIGN_OR_RETURN(colmap::Reconstruction now, colmap::ReadBinaryModel(current));
     HELIMAP_RETURN_IF_ERROR(AddRescuePairs(in, o, ImageIds(now), &result));
-    HELIMAP_ASSIGN_OR_RETURN(current, ContinueMapper(in, o, current, registered));
+    HELIMAP_ASSIGN_OR_RETURN(current, ContinueMapper(in, o, current, registered, &result));
     HELIMAP_ASSIGN_OR_RETURN(colmap::Reconstruction f, colmap::ReadBinaryModel(current));
     registered = static_cast<int>(f.images.size());
   }

@@ -68,6 +68,7 @@ struct CompletionResult {
   long long rescue_pairs = 0;              // New pairs matched by the rescue.
   long long rescue_verified = 0;           // Of them verified.
   bool rescue_ran = false;
+  std::string rescue_failure;               // Why the rescue's mapper failed ("" when it did not).
   std::map<uint32_t, int> mapper_model_of;  // Database image id -> mapper model that held it.
 };
 

@@ -58,6 +58,7 @@ json CompletionToJson(const CompletionResult& c) {
   j["rescue_ran"] = c.rescue_ran;
   j["rescue_pairs"] = c.rescue_pairs;
   j["rescue_verified"] = c.rescue_verified;
+  j["rescue_failure"] = c.rescue_failure;
   json of = json::object();
   for (const auto& [id, m] : c.mapper_model_of) of[std::to_string(id)] = m;
   j["mapper_model_of"] = of;
@@ -67,6 +68,8 @@ json CompletionToJson(const CompletionResult& c) {
                            {"images", p.num_images},
                            {"gps_images", p.num_gps},
                            {"placed", p.placed},
+                           {"placed_by", p.placed_by},
+                           {"bridges", p.num_bridges},
                            {"gps_rms_m", p.gps_rms_m},
                            {"reason", p.reason}});
   }
@@ -85,6 +88,7 @@ CompletionResult CompletionFromJson(const json& j) {
   c.rescue_ran = j.at("rescue_ran");
   c.rescue_pairs = j.at("rescue_pairs");
   c.rescue_verified = j.at("rescue_verified");
+  c.rescue_failure = j.at("rescue_failure");
   for (const auto& [id, m] : j.at("mapper_model_of").items()) {
     c.mapper_model_of[static_cast<uint32_t>(std::stoul(id))] = m.get<int>();
   }
@@ -94,6 +98,8 @@ CompletionResult CompletionFromJson(const json& j) {
     p.num_images = m.at("images");
     p.num_gps = m.at("gps_images");
     p.placed = m.at("placed");
+    p.placed_by = m.at("placed_by");
+    p.num_bridges = m.at("bridges");
     p.gps_rms_m = m.at("gps_rms_m");
     p.reason = m.at("reason");
     c.placements.push_back(p);
